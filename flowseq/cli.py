@@ -1,0 +1,5 @@
+"""Placeholder."""
+
+
+def main(argv=None):
+    raise SystemExit("not yet")

@@ -1,0 +1,80 @@
+"""The exceptions and warnings flowseq raises.
+
+Every error caused by user input derives from :class:`FlowseqError`, itself a
+:class:`ValueError`, so ``except ValueError`` keeps working for callers that
+do not know flowseq.  Messages say what was wrong, where (file:line, frame,
+time) and what to do about it.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "FlowseqError",
+    "GridError",
+    "RegionError",
+    "FieldFileError",
+    "OutputExistsError",
+    "FieldError",
+    "SequenceError",
+    "TimeRangeError",
+    "ParticleInputError",
+    "MeshCheckError",
+    "ScriptError",
+    "FlowseqWarning",
+]
+
+
+class FlowseqError(ValueError):
+    """Base of every error caused by user input."""
+
+
+class GridError(FlowseqError):
+    """A grid cannot be built (bad bounds, bad bin size, too many cells)."""
+
+
+class RegionError(FlowseqError):
+    """A region is ill-defined or does not fit the field it is used with."""
+
+
+class FieldFileError(FlowseqError):
+    """A field file is malformed; the message names the file and line."""
+
+    def __init__(self, message: str, path: object = None, line: int | None = None):
+        where = ""
+        if path is not None:
+            where = f"{path}:{line}: " if line is not None else f"{path}: "
+        super().__init__(where + message)
+        self.path = path
+        self.line = line
+
+
+class OutputExistsError(FlowseqError):
+    """An output file exists and overwriting was not allowed."""
+
+
+class FieldError(FlowseqError):
+    """A dataset does not follow flowseq's field data model."""
+
+
+class SequenceError(FlowseqError):
+    """A transient sequence is malformed (index file, frames, period)."""
+
+
+class TimeRangeError(FlowseqError):
+    """A time lies outside the range a sequence covers."""
+
+
+class ParticleInputError(FlowseqError):
+    """Particle positions, velocities or radii are malformed."""
+
+
+class MeshCheckError(FlowseqError):
+    """``check_mesh``: a particle is larger than the field's smallest bin."""
+
+
+class ScriptError(FlowseqError):
+    """A DEM input script line cannot be understood."""
+
+
+class FlowseqWarning(UserWarning):
+    """Something was done that the user may not have intended."""

@@ -1,0 +1,280 @@
+"""The structured grid a field lives on.
+
+A :class:`Grid` is an axis-aligned block ``lo..hi`` split into
+``shape = (nx, ny, nz)`` equal cells.  The canonical cell order (files,
+coordinate lists, flattening) is x outermost, then y, then z innermost: C
+order of an array shaped ``(nx, ny, nz)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .errors import FieldError, GridError
+
+__all__ = ["Grid", "DEFAULT_MAX_CELLS"]
+
+#: the DEM command's limit on the number of cells
+DEFAULT_MAX_CELLS = 8_000_000
+
+#: slack when counting how many bins of a size fit in a length
+_FIT_EPS = 1e-9
+
+#: relative tolerance when recognising evenly spaced centres
+_UNIFORM_RTOL = 1e-6
+
+
+def _vec3(name: str, value) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(3, float(arr))
+    if arr.shape != (3,):
+        raise GridError(f"{name} must be a scalar or 3 numbers, got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise GridError(f"{name} must be finite, got {value!r}")
+    return arr
+
+
+def _uniform_axis(name: str, centers: np.ndarray) -> float | None:
+    """Spacing of evenly spaced, increasing centres; None for a single centre."""
+    c = np.asarray(centers, dtype=np.float64)
+    if c.ndim != 1 or c.size == 0:
+        raise FieldError(f"coordinate {name!r} must be a non-empty 1-D array")
+    if c.size == 1:
+        return None
+    d = np.diff(c)
+    h = (c[-1] - c[0]) / (c.size - 1)
+    if not h > 0 or np.any(np.abs(d - h) > _UNIFORM_RTOL * abs(h)):
+        raise FieldError(
+            f"coordinate {name!r} is not evenly spaced and increasing "
+            f"(steps from {d.min():g} to {d.max():g}); flowseq fields live on a regular grid"
+        )
+    return float(h)
+
+
+class Grid:
+    """An axis-aligned block ``lo..hi`` of ``shape`` equal cells.
+
+    Parameters
+    ----------
+    lo, hi : 3 floats
+        Corners of the block [length].
+    shape : 3 ints
+        Number of cells along x, y, z.
+    """
+
+    __slots__ = ("lo", "hi", "shape")
+
+    def __init__(self, lo, hi, shape):
+        lo = _vec3("lo", lo)
+        hi = _vec3("hi", hi)
+        try:
+            shp = tuple(int(n) for n in shape)
+        except (TypeError, ValueError):
+            raise GridError(f"shape must be 3 whole numbers, got {shape!r}") from None
+        if len(shp) != 3 or any(n < 1 for n in shp) or any(n != s for n, s in zip(shp, shape)):
+            raise GridError(f"shape must be 3 whole numbers >= 1, got {shape!r}")
+        for k, ax in enumerate("xyz"):
+            if not hi[k] > lo[k]:
+                raise GridError(f"grid {ax}hi ({hi[k]:g}) must be greater than {ax}lo ({lo[k]:g})")
+        lo.flags.writeable = False
+        hi.flags.writeable = False
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+        object.__setattr__(self, "shape", shp)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("Grid is immutable")
+
+    # -- construction ------------------------------------------------------
+    @classmethod
+    def from_bounds(cls, lo, hi, binsize, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:
+        """Grid of ``lo..hi`` with bins of at least ``binsize`` (scalar or 3-vector).
+
+        Per axis ``n = max(1, floor(L/b + 1e-9))``; the real spacing ``L/n``
+        is the bin size rounded up so that a whole number of bins fits.
+        """
+        lo = _vec3("lo", lo)
+        hi = _vec3("hi", hi)
+        b = _vec3("binsize", binsize)
+        if np.any(b <= 0):
+            raise GridError(f"binsize must be positive, got {binsize!r}")
+        length = hi - lo
+        if np.any(length <= 0):
+            raise GridError(f"grid bounds must have hi > lo on every axis, got lo={lo.tolist()} hi={hi.tolist()}")
+        shape = tuple(max(1, math.floor(L / bb + _FIT_EPS)) for L, bb in zip(length, b))
+        ncells = math.prod(shape)
+        if ncells > max_cells:
+            raise GridError(
+                f"binsize {_fmt_vec(b)} gives {shape[0]} x {shape[1]} x {shape[2]} = {ncells} cells, "
+                f"more than the limit of {max_cells}; use a binsize of at least "
+                f"{_fmt_vec(_fitting_binsize(length, b, max_cells))}"
+            )
+        return cls(lo, hi, shape)
+
+    @classmethod
+    def from_region(cls, region, binsize, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:
+        """Grid over the bounding box of ``region`` (see :meth:`from_bounds`)."""
+        lo, hi = region.bounds
+        return cls.from_bounds(lo, hi, binsize, max_cells=max_cells)
+
+    @classmethod
+    def from_centers(cls, x, y, z) -> Grid:
+        """Grid whose cell centres are the given evenly spaced 1-D arrays.
+
+        An axis with a single centre gets the smallest spacing of the other
+        axes, or 1 where every axis has one cell.
+        """
+        axes = [np.asarray(c, dtype=np.float64).ravel() for c in (x, y, z)]
+        h = [_uniform_axis(n, c) for n, c in zip("xyz", axes)]
+        known = [v for v in h if v is not None]
+        fill = min(known) if known else 1.0
+        h = np.array([fill if v is None else v for v in h])
+        lo = np.array([c[0] for c in axes]) - 0.5 * h
+        hi = np.array([c[-1] for c in axes]) + 0.5 * h
+        return cls(lo, hi, tuple(c.size for c in axes))
+
+    @classmethod
+    def from_dataset(cls, ds) -> Grid:
+        """The grid of a field dataset: its ``grid_*`` attributes, else its coordinates."""
+        attrs = ds.attrs
+        if all(k in attrs for k in ("grid_lo", "grid_hi", "grid_shape")):
+            try:
+                grid = cls(attrs["grid_lo"], attrs["grid_hi"], np.asarray(attrs["grid_shape"]).tolist())
+            except GridError as exc:
+                raise FieldError(f"dataset has invalid grid attributes: {exc}") from None
+            for k, ax in enumerate("xyz"):
+                if ax in ds.coords and ds.sizes.get(ax) != grid.shape[k]:
+                    raise FieldError(
+                        f"dataset attribute grid_shape says {grid.shape[k]} cells along {ax} "
+                        f"but the {ax} coordinate has {ds.sizes.get(ax)}"
+                    )
+            return grid
+        missing = [ax for ax in "xyz" if ax not in ds.coords]
+        if missing:
+            raise FieldError(
+                f"dataset has no grid attributes and no coordinate(s) {', '.join(missing)}; "
+                "a field needs x, y, z cell-centre coordinates"
+            )
+        return cls.from_centers(ds["x"].values, ds["y"].values, ds["z"].values)
+
+    # -- geometry ----------------------------------------------------------
+    @property
+    def spacing(self) -> np.ndarray:
+        """Cell size along x, y, z."""
+        return (self.hi - self.lo) / np.array(self.shape)
+
+    @property
+    def ncells(self) -> int:
+        return math.prod(self.shape)
+
+    def centers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cell-centre coordinates along x, y, z: ``lo + (k + 0.5) * spacing``."""
+        h = self.spacing
+        return tuple(self.lo[a] + (np.arange(n) + 0.5) * h[a] for a, n in enumerate(self.shape))
+
+    def center_points(self) -> np.ndarray:
+        """All cell centres as an ``(ncells, 3)`` array in canonical order."""
+        x, y, z = self.centers()
+        pts = np.empty(self.shape + (3,))
+        pts[..., 0] = x[:, None, None]
+        pts[..., 1] = y[None, :, None]
+        pts[..., 2] = z[None, None, :]
+        return pts.reshape(-1, 3)
+
+    def bin_indices(self, points) -> np.ndarray:
+        """``(N, 3)`` integer bin of each point, ``-1`` on every axis for a point outside.
+
+        The bin is ``floor((p - lo) / spacing)``; a point on the ``hi`` face
+        belongs to the last bin.
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        shape = np.array(self.shape)
+        idx = np.floor((p - self.lo) / self.spacing).astype(np.int64)
+        on_hi = p == self.hi
+        idx = np.where(on_hi, shape - 1, idx)
+        outside = np.any((idx < 0) | (idx >= shape) | ~np.isfinite(p), axis=1)
+        idx[outside] = -1
+        return idx
+
+    def flat_indices(self, points) -> np.ndarray:
+        """Canonical flat cell index of each point, ``-1`` for a point outside."""
+        idx = self.bin_indices(points)
+        nx, ny, nz = self.shape
+        flat = (idx[:, 0] * ny + idx[:, 1]) * nz + idx[:, 2]
+        flat[idx[:, 0] < 0] = -1
+        return flat
+
+    def cell_center(self, flat_index: int) -> np.ndarray:
+        """Centre of the cell with the given canonical flat index."""
+        ijk = np.unravel_index(int(flat_index), self.shape)
+        return self.lo + (np.array(ijk) + 0.5) * self.spacing
+
+    def contains_box(self, lo, hi) -> bool:
+        """Whether the box ``lo..hi`` lies within the grid (with rounding slack)."""
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        tol = 1e-9 * np.maximum(np.abs(self.hi - self.lo), 1.0)
+        return bool(np.all(lo >= self.lo - tol) and np.all(hi <= self.hi + tol))
+
+    # -- attributes --------------------------------------------------------
+    def to_attrs(self) -> dict:
+        """The dataset attributes that record this grid exactly."""
+        return {
+            "grid_lo": self.lo.astype(np.float64).copy(),
+            "grid_hi": self.hi.astype(np.float64).copy(),
+            "grid_shape": np.array(self.shape, dtype=np.int64),
+        }
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Grid):
+            return NotImplemented
+        return self.shape == other.shape and np.array_equal(self.lo, other.lo) and np.array_equal(self.hi, other.hi)
+
+    def __hash__(self) -> int:
+        return hash((self.shape, tuple(self.lo), tuple(self.hi)))
+
+    def isclose(self, other: Grid, rtol: float = 1e-9) -> bool:
+        """Same shape, and corners equal to a relative tolerance of the extent."""
+        if self.shape != other.shape:
+            return False
+        ext = np.maximum(np.abs(self.hi - self.lo), 1e-300)
+        return bool(np.all(np.abs(self.lo - other.lo) <= rtol * ext) and np.all(np.abs(self.hi - other.hi) <= rtol * ext))
+
+    def __repr__(self) -> str:
+        return f"Grid(lo={self.lo.tolist()}, hi={self.hi.tolist()}, shape={self.shape})"
+
+    def describe(self) -> str:
+        """One line for humans: bounds, shape, spacing."""
+        h = self.spacing
+        return (
+            f"{self.shape[0]} x {self.shape[1]} x {self.shape[2]} cells ({self.ncells}), "
+            f"lo ({_fmt_vec(self.lo)}), hi ({_fmt_vec(self.hi)}), spacing ({_fmt_vec(h)})"
+        )
+
+
+def _fmt_vec(v: Sequence[float]) -> str:
+    v = np.asarray(v, dtype=float)
+    if np.all(v == v[0]):
+        return f"{v[0]:.6g}"
+    return " ".join(f"{x:.6g}" for x in v)
+
+
+def _round_up_3(x: float) -> float:
+    """``x`` rounded up to three significant digits."""
+    step = 10.0 ** (math.floor(math.log10(x)) - 2)
+    return float(f"{math.ceil(x / step * (1 - 1e-12)) * step:.3g}")
+
+
+def _fitting_binsize(length: np.ndarray, b: np.ndarray, max_cells: int) -> np.ndarray:
+    """A bin size proportional to ``b`` (3 significant digits) that gives <= max_cells cells."""
+    n = np.maximum(1, np.floor(length / b + _FIT_EPS))
+    scale = (math.prod(n) / max_cells) ** (1.0 / 3.0)
+    while True:
+        cand = np.array([_round_up_3(x) for x in b * scale])
+        if math.prod(np.maximum(1, np.floor(length / cand + _FIT_EPS))) <= max_cells:
+            return cand
+        scale *= 1.01

@@ -1,0 +1,194 @@
+"""Field file formats: read and write any supported file by its kind.
+
+=========  =========================================  ==========================
+format     suffix                                      module
+=========  =========================================  ==========================
+text       anything else (``.txt``, ``.dat``, none)    :mod:`flowseq.io.text`
+CSV        ``.csv`` (needs a column mapping)           :mod:`flowseq.io.csv_`
+NetCDF     ``.nc``, ``.nc4``, ``.cdf``                  :mod:`flowseq.io.netcdf_`
+HDF5       ``.h5``, ``.hdf5``, ``.hdf``                 :mod:`flowseq.io.hdf5_`
+=========  =========================================  ==========================
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Literal
+
+import xarray as xr
+
+from ..errors import FieldFileError, FlowseqError
+from ..field import DENSITY
+from ..grid import Grid
+
+__all__ = ["read_field", "write_field", "write_coords", "file_kind", "resolve_grid"]
+
+FileKind = Literal["text", "csv", "netcdf", "hdf5"]
+
+NETCDF_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf")
+HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf", ".he5")
+CSV_SUFFIXES = (".csv",)
+
+_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+_CDF_MAGIC = b"CDF"
+
+
+def file_kind(path: str | os.PathLike) -> FileKind:
+    """The format of ``path``: by suffix, else by its first bytes; never raises."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in NETCDF_SUFFIXES:
+        return "netcdf"
+    if suffix in HDF5_SUFFIXES:
+        return "hdf5"
+    if suffix in CSV_SUFFIXES:
+        return "csv"
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return "text"
+    if head.startswith(_CDF_MAGIC) or head.startswith(_HDF5_MAGIC):
+        return "netcdf"
+    return "text"
+
+
+def resolve_grid(grid=None, region=None, binsize=None) -> Grid | Literal["infer"] | None:
+    """The grid a text/CSV reader should use: ``grid``, or ``region`` + ``binsize``."""
+    if grid is not None:
+        if region is not None or binsize is not None:
+            raise FlowseqError("give either grid= or region= with binsize=, not both")
+        if isinstance(grid, str):
+            if grid != "infer":
+                raise FlowseqError(f"grid must be a Grid or 'infer', got {grid!r}")
+            return "infer"
+        if not isinstance(grid, Grid):
+            raise FlowseqError(f"grid must be a Grid or 'infer', got {type(grid).__name__}")
+        return grid
+    if region is not None or binsize is not None:
+        if region is None or binsize is None:
+            missing = "binsize" if binsize is None else "region"
+            raise FlowseqError(f"a grid from a region needs both region= and binsize=; {missing}= is missing")
+        return Grid.from_region(region, binsize)
+    return None
+
+
+def read_field(
+    path: str | os.PathLike,
+    *,
+    grid: Grid | Literal["infer"] | None = None,
+    region=None,
+    binsize=None,
+    interpolate: bool = False,
+    regular_mesh: bool = True,
+    rho_file: str | os.PathLike | None = None,
+    columns: Mapping[str, str] | None = None,
+    window=None,
+    halo: int = 1,
+    progress: bool = False,
+) -> xr.Dataset:
+    """Read a field file of any supported format into a dataset (SPEC §2).
+
+    Parameters
+    ----------
+    path : path
+        Text (DEM field format), CSV, NetCDF or HDF5 file.
+    grid : Grid or "infer", optional
+        For text/CSV: the grid the points are assigned to; ``"infer"`` when
+        the points are the centres of a regular lattice.
+    region, binsize : optional
+        For text/CSV: build the grid as ``Grid.from_region(region, binsize)``.
+    interpolate : bool
+        Text/CSV: average the points of each bin and fill empty bins from
+        their neighbours instead of requiring exactly one point per bin.
+    regular_mesh : bool
+        ``False`` for scattered points (implies ``interpolate``).
+    rho_file : path, optional
+        A separate density file (header ``x y z rho_fluid``) on the same grid.
+    columns : mapping, optional
+        CSV: which column holds ``x``, ``y``, ``z`` and each variable, e.g.
+        ``{"x": "Points:0", "y": "Points:1", "z": "Points:2", "U_x": "U:0", ...}``.
+    window : (lo, hi), optional
+        Read only the cells covering the box ``lo..hi`` plus ``halo`` cells.
+    progress : bool
+        Show a progress bar while parsing large text files.
+    """
+    from . import csv_, hdf5_, netcdf_, text
+
+    kind = file_kind(path)
+    if not Path(path).exists():
+        raise FieldFileError("no such file", path)
+    if kind in ("netcdf", "hdf5"):
+        if grid is not None or region is not None or binsize is not None:
+            # the file carries its own grid; a given one must agree with it
+            expected = resolve_grid(grid, region, binsize)
+        else:
+            expected = None
+        reader = netcdf_.read_netcdf if kind == "netcdf" else hdf5_.read_hdf5
+        ds = reader(path)
+        if isinstance(expected, Grid):
+            got = Grid.from_dataset(ds)
+            if not got.isclose(expected):
+                raise FieldFileError(f"the file's grid {got} differs from the grid asked for {expected}", path)
+    else:
+        target = resolve_grid(grid, region, binsize)
+        if target is None:
+            raise FlowseqError(
+                f"reading the text/CSV file {path} needs a grid: pass region= and binsize=, grid=Grid(...), "
+                "or grid='infer' when the points are the centres of a regular lattice"
+            )
+        if kind == "csv" or columns is not None:
+            ds = csv_.read_csv(
+                path, columns=columns, grid=target, interpolate=interpolate, regular_mesh=regular_mesh, progress=progress
+            )
+        else:
+            ds = text.read_text(path, grid=target, interpolate=interpolate, regular_mesh=regular_mesh, progress=progress)
+    if rho_file is not None:
+        rho = read_field(
+            rho_file,
+            grid=Grid.from_dataset(ds),
+            interpolate=interpolate,
+            regular_mesh=regular_mesh,
+        ) if file_kind(rho_file) not in ("netcdf", "hdf5") else read_field(rho_file)
+        if DENSITY not in rho:
+            raise FieldFileError(f"density file has no {DENSITY!r} column (header 'x y z {DENSITY}')", rho_file)
+        if not Grid.from_dataset(rho).isclose(Grid.from_dataset(ds)):
+            raise FieldFileError("density file is on a different grid from the velocity file", rho_file)
+        ds[DENSITY] = (rho[DENSITY].dims, rho[DENSITY].values, rho[DENSITY].attrs)
+    if window is not None:
+        from ..window import select_window
+
+        ds = select_window(ds, window, halo)
+    return ds
+
+
+def write_field(ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype=None) -> Path:
+    """Write a field by the suffix of ``path``: ``.nc`` NetCDF, ``.h5`` HDF5, else text.
+
+    The file is written beside the target and renamed into place; an existing
+    file is refused unless ``force=True``.  ``dtype`` (e.g. ``"float32"``)
+    sets the storage type of the binary formats.
+    """
+    from . import hdf5_, netcdf_, text
+
+    suffix = Path(path).suffix.lower()
+    kind = "netcdf" if suffix in NETCDF_SUFFIXES else "hdf5" if suffix in HDF5_SUFFIXES else "csv" if suffix in CSV_SUFFIXES else "text"
+    if kind == "netcdf":
+        netcdf_.write_netcdf(ds, path, force=force, dtype=dtype)
+    elif kind == "hdf5":
+        hdf5_.write_hdf5(ds, path, force=force, dtype=dtype)
+    elif kind == "csv":
+        raise FlowseqError(f"cannot write {path}: CSV is an input format; write .txt, .nc or .h5")
+    else:
+        text.write_text(ds, path, force=force)
+    return Path(path)
+
+
+def write_coords(grid: Grid, path: str | os.PathLike, *, force: bool = False) -> Path:
+    """Write the coordinates file of ``grid`` (header ``x y z``, one line per bin centre)."""
+    from . import text
+
+    text.write_coords(grid, path, force=force)
+    return Path(path)

@@ -1,0 +1,8 @@
+"""Placeholder: being written."""
+
+from __future__ import annotations
+
+
+def sample(*a, **k):
+    raise NotImplementedError("sample")
+
