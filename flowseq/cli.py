@@ -1,5 +1,383 @@
-"""Placeholder."""
+"""The ``flowseq`` command line: ``convert``, ``coords``, ``info``, ``drag``, ``track``.
+
+A thin argparse layer over the library.  Heavy modules are imported inside
+the command that needs them.  A user mistake (any :class:`FlowseqError`, a
+missing file, a bad option) prints one line ``flowseq: error: ...`` on
+stderr and exits with status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import FlowseqError
+
+__all__ = ["main", "build_parser"]
+
+EXIT_USAGE = 2
 
 
-def main(argv=None):
-    raise SystemExit("not yet")
+class _UserError(Exception):
+    """A mistake on the command line, reported as one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage block
+        raise _UserError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+# -- shared option groups ---------------------------------------------------
+def _add_grid_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+    g = p.add_argument_group("grid (text/CSV input)")
+    g.add_argument(
+        "--region",
+        nargs=6,
+        type=float,
+        metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
+        required=required,
+        help="block the grid covers (as the DEM 'region block' command)",
+    )
+    g.add_argument(
+        "--binsize",
+        nargs="+",
+        type=float,
+        metavar="B",
+        required=required,
+        help="bin size, one number or three (rounded up to fit a whole number of bins)",
+    )
+
+
+def _add_read_options(p: argparse.ArgumentParser) -> None:
+    _add_grid_options(p)
+    g = p.add_argument_group("reading text/CSV")
+    g.add_argument("--interpolate", action="store_true", help="average points per bin, fill empty bins from neighbours")
+    g.add_argument(
+        "--scattered",
+        action="store_true",
+        help="points are scattered (e.g. cell centres of an unstructured mesh); implies --interpolate",
+    )
+    g.add_argument("--rho", metavar="FILE", help="separate density file (header 'x y z rho_fluid')")
+    g.add_argument(
+        "--columns",
+        metavar="MAP",
+        help="CSV column mapping NAME=HEADER,... (e.g. x=Points:0,y=Points:1,z=Points:2,U_x=U:0,U_y=U:1,U_z=U:2) "
+        "or a preset name (paraview, fluent)",
+    )
+
+
+def _add_sequence_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("transient sequences")
+    g.add_argument("--periodic", action="store_true", help="the sequence is periodic in time")
+    g.add_argument("--period", type=float, help="period (default: the sequence file's, else t_last - t_0)")
+    g.add_argument(
+        "--extrapolation", choices=("error", "hold"), default="error", help="outside the covered times (non-periodic)"
+    )
+    g.add_argument(
+        "--time-interpolation", choices=("linear", "cubic"), default="linear", help="blend between frames"
+    )
+
+
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("drag model (names as on the DEM fix dragforce/field page)")
+    g.add_argument(
+        "--model",
+        default="Schiller_Naumann",
+        help="Schiller_Naumann (default), const_Cd, stokes, dallavalle, haider_levenspiel",
+    )
+    g.add_argument("--Cd", "--cd", dest="cd", type=float, help="drag coefficient for const_Cd")
+    g.add_argument(
+        "--fluid_viscosity", "--fluid-viscosity", dest="fluid_viscosity", type=float, help="kinematic viscosity"
+    )
+    g.add_argument("--fluid_density", "--fluid-density", dest="fluid_density", type=float, help="fluid density")
+    g.add_argument("--sphericity", type=float, default=1.0, help="for haider_levenspiel")
+    g.add_argument(
+        "--drag-region",
+        nargs=6,
+        type=float,
+        metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
+        help="block in which particles get a force (default: the whole field)",
+    )
+    g.add_argument("--attenuate", type=float, default=1.0, help="scale factor of the drag")
+    g.add_argument(
+        "--interpolateRun",
+        "--interpolate-run",
+        dest="interpolate_run",
+        choices=("yes", "no"),
+        default="yes",
+        help="trilinear interpolation to the particle (yes) or the bin value (no)",
+    )
+    g.add_argument(
+        "--use_density_field",
+        "--use-density-field",
+        dest="use_density_field",
+        action="store_true",
+        help="use the rho_fluid field instead of --fluid_density",
+    )
+    g.add_argument("--check_mesh", "--check-mesh", dest="check_mesh", action="store_true")
+
+
+# -- helpers ------------------------------------------------------------------
+def _binsize(values):
+    if values is None:
+        return None
+    if len(values) not in (1, 3):
+        raise _UserError(f"--binsize takes one number or three, got {len(values)}")
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def _grid_kwargs(args) -> dict:
+    from .regions import Block
+
+    if (args.region is None) != (args.binsize is None):
+        raise _UserError("--region and --binsize go together (or give neither to infer the grid from the points)")
+    if args.region is None:
+        return {}
+    return {"region": Block(*args.region), "binsize": _binsize(args.binsize)}
+
+
+def _columns(spec: str | None):
+    if spec is None:
+        return None
+    if "=" not in spec:
+        return spec
+    mapping = {}
+    for item in spec.split(","):
+        name, sep, header = item.partition("=")
+        if not sep or not name.strip() or not header.strip():
+            raise _UserError(f"--columns: {item!r} is not NAME=HEADER")
+        mapping[name.strip()] = header.strip()
+    return mapping
+
+
+def _is_sequence(path: str | Path) -> bool:
+    from .seqfile import is_sequence_file
+
+    return is_sequence_file(path)
+
+
+def _open_field(path: str, args, *, progress: bool = False):
+    """A steady Dataset or a FlowSequence, from any supported input."""
+    from .io import read_field
+    from .sequence import open_sequence
+
+    if not Path(path).exists():
+        raise _UserError(f"{path}: no such file")
+    kw = _grid_kwargs(args) if hasattr(args, "region") else {}
+    if kw == {} and getattr(args, "region", None) is None:
+        kw = {}
+    seq_opts = {}
+    if hasattr(args, "periodic"):
+        seq_opts = dict(
+            periodic=args.periodic or args.period is not None,
+            period=args.period,
+            extrapolation=args.extrapolation,
+            time_interpolation=args.time_interpolation,
+        )
+    if _is_sequence(path) or _has_time(path):
+        return open_sequence(path, interpolate=getattr(args, "interpolate", False), **(kw or {"grid": None}), **seq_opts)
+    read_kw = dict(
+        interpolate=getattr(args, "interpolate", False) or getattr(args, "scattered", False),
+        regular_mesh=not getattr(args, "scattered", False),
+        rho_file=getattr(args, "rho", None),
+        columns=_columns(getattr(args, "columns", None)),
+        progress=progress,
+    )
+    from .io import file_kind
+
+    if file_kind(path) in ("text", "csv") and not kw:
+        kw = {"grid": "infer"}
+    return read_field(path, **kw, **read_kw)
+
+
+def _has_time(path: str | Path) -> bool:
+    from .io import file_kind
+
+    if file_kind(path) not in ("netcdf", "hdf5"):
+        return False
+    from .io._frames import open_frames
+
+    with open_frames(path) as src:
+        return src.times is not None
+
+
+# -- commands -----------------------------------------------------------------
+def _cmd_convert(args) -> int:
+    from .io import write_field
+
+    out = Path(args.output)
+    if out.exists() and not args.force:
+        raise _UserError(f"{out} exists; pass --force to overwrite it")
+    dtype = "float32" if args.float32 else None
+    if _is_sequence(args.input) or _has_time(args.input):
+        from .sequence import convert_sequence
+
+        seq = _open_field(args.input, args)
+        convert_sequence(seq, out, force=args.force, dtype=dtype, progress=not args.quiet)
+        print(f"wrote {out}: {len(seq)} frames on {seq.grid.describe()}")
+        return 0
+    ds = _open_field(args.input, args, progress=not args.quiet)
+    write_field(ds, out, force=args.force, dtype=dtype)
+    from .grid import Grid
+
+    print(f"wrote {out}: {', '.join(ds.data_vars)} on {Grid.from_dataset(ds).describe()}")
+    return 0
+
+
+def _cmd_coords(args) -> int:
+    from .grid import Grid
+    from .io import write_coords
+    from .regions import Block
+
+    grid = Grid.from_region(Block(*args.region), _binsize(args.binsize))
+    write_coords(grid, args.output, force=args.force)
+    print(f"wrote {args.output}: {grid.ncells} bin centres of {grid.describe()}")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .info import describe
+
+    obj = _open_field(args.file, args)
+    print(describe(obj, args.file))
+    return 0
+
+
+def _cmd_drag(args) -> int:
+    from .force import DragForce, law_from_options, read_particles, write_forces
+    from .regions import Block
+
+    field = _open_field(args.field, args)
+    law = law_from_options(
+        args.model,
+        cd=args.cd,
+        fluid_viscosity=args.fluid_viscosity,
+        fluid_density=args.fluid_density,
+        sphericity=args.sphericity,
+    )
+    grid = field.grid if hasattr(field, "grid") and not callable(field.grid) else None
+    if grid is None:
+        from .grid import Grid
+
+        grid = Grid.from_dataset(field)
+    region = Block(*args.drag_region) if args.drag_region else Block(*[v for ab in zip(grid.lo, grid.hi) for v in ab])
+    drag = DragForce(
+        field,
+        law,
+        region=region,
+        attenuate=args.attenuate,
+        interpolate_run=args.interpolate_run == "yes",
+        check_mesh=args.check_mesh,
+        use_density_field=args.use_density_field,
+    )
+    pos, vel, rad = read_particles(args.particles)
+    times = args.time if args.time else [None]
+    forces = [drag.compute(pos, vel, rad, time=t) for t in times]
+    write_forces(args.output, pos, forces, times=times, force=args.force)
+    print(f"wrote {args.output}: forces on {len(pos)} particles at {len(times)} time(s)")
+    return 0
+
+
+def _cmd_track(args) -> int:
+    from . import track as _track
+
+    if args.field is None and args.script is None:
+        summary = _track.run_sample(out_dir=".", force=args.force, progress=not args.quiet)
+        print(summary)
+        return 0
+    return _track.run_cli(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="flowseq", description="One-way CFD -> DEM coupling: fields, sequences, drag, tracking.")
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("convert", help="text/CSV field or a sequence -> NetCDF (.nc) or HDF5 (.h5)")
+    p.add_argument("input", help="text/CSV field, NetCDF/HDF5 field, or sequence file")
+    p.add_argument("output", help="output file: .nc, .h5 (or .txt)")
+    _add_read_options(p)
+    _add_sequence_options(p)
+    p.add_argument("--float32", action="store_true", help="store values as float32 (half the size)")
+    p.add_argument("--force", action="store_true", help="overwrite OUTPUT if it exists")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_convert)
+
+    p = sub.add_parser("coords", help="write the coordinates file of a grid (one line per bin centre)")
+    _add_grid_options(p, required=True)
+    p.add_argument("-o", "--output", required=True, help="coordinates file to write")
+    p.add_argument("--force", action="store_true", help="overwrite OUTPUT if it exists")
+    p.set_defaults(func=_cmd_coords)
+
+    p = sub.add_parser("info", help="describe a field or a sequence")
+    p.add_argument("file", help="field file or sequence file")
+    _add_read_options(p)
+    _add_sequence_options(p)
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("drag", help="drag forces on the particles of a CSV file")
+    p.add_argument("field", metavar="FIELD_OR_SEQUENCE")
+    p.add_argument("particles", metavar="PARTICLES.csv", help="CSV with columns x y z vx vy vz radius")
+    p.add_argument("-o", "--output", required=True, help="forces: .csv or .nc")
+    p.add_argument("--time", type=float, action="append", help="time (repeat for several); needed for a sequence")
+    _add_read_options(p)
+    _add_sequence_options(p)
+    _add_model_options(p)
+    p.add_argument("--force", action="store_true", help="overwrite OUTPUT if it exists")
+    p.set_defaults(func=_cmd_drag)
+
+    p = sub.add_parser("track", help="move particles through a field (no arguments: the bundled sample)")
+    p.add_argument("field", nargs="?", metavar="FIELD_OR_SEQUENCE")
+    p.add_argument("--script", help="DEM input script with region and fix dragforce/field[/transient] lines")
+    _add_read_options(p)
+    _add_sequence_options(p)
+    _add_model_options(p)
+    _add_track_options(p)
+    p.add_argument("--force", action="store_true", help="overwrite outputs if they exist")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_track)
+    return parser
+
+
+def _add_track_options(p: argparse.ArgumentParser) -> None:
+    try:
+        from .track import add_track_options
+    except ImportError:  # pragma: no cover - during development
+        return
+    add_track_options(p)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return f"flowseq {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_USAGE
+        return args.func(args)
+    except (_UserError, FlowseqError) as exc:
+        print(f"flowseq: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+        print(f"flowseq: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("flowseq: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
