@@ -118,6 +118,7 @@ def read_field(
     from . import csv_, hdf5_, netcdf_, text
 
     kind = file_kind(path)
+    windowed = False
     if not Path(path).exists():
         raise FieldFileError("no such file", path)
     if kind in ("netcdf", "hdf5"):
@@ -127,11 +128,14 @@ def read_field(
         else:
             expected = None
         reader = netcdf_.read_netcdf if kind == "netcdf" else hdf5_.read_hdf5
-        ds = reader(path)
-        if isinstance(expected, Grid):
-            got = Grid.from_dataset(ds)
-            if not got.isclose(expected):
-                raise FieldFileError(f"the file's grid {got} differs from the grid asked for {expected}", path)
+        # read only the window's hyperslab, unless a density file must first be joined on the full grid
+        windowed = window is not None and rho_file is None
+        ds = reader(
+            path,
+            grid=expected if isinstance(expected, Grid) else None,
+            window=window if windowed else None,
+            halo=halo,
+        )
     else:
         target = resolve_grid(grid, region, binsize)
         if target is None:
@@ -157,7 +161,7 @@ def read_field(
         if not Grid.from_dataset(rho).isclose(Grid.from_dataset(ds)):
             raise FieldFileError("density file is on a different grid from the velocity file", rho_file)
         ds[DENSITY] = (rho[DENSITY].dims, rho[DENSITY].values, rho[DENSITY].attrs)
-    if window is not None:
+    if window is not None and not windowed:
         from ..window import select_window
 
         ds = select_window(ds, window, halo)
