@@ -17,7 +17,7 @@ from .io import read_field, write_coords, write_field
 from .mrf import MRF
 from .regions import Block, Cone, Cylinder, Sphere
 from .sampling import sample
-from .script import from_script
+from .script import from_script, parse_script
 from .sequence import FlowSequence, open_sequence
 from .track import track
 
@@ -45,6 +45,7 @@ __all__ = [
     "DragForce",
     "MRF",
     "from_script",
+    "parse_script",
     "track",
     "FlowseqError",
     "FlowseqWarning",

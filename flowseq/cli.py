@@ -92,7 +92,7 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
         "--fluid_viscosity", "--fluid-viscosity", dest="fluid_viscosity", type=float, help="kinematic viscosity"
     )
     g.add_argument("--fluid_density", "--fluid-density", dest="fluid_density", type=float, help="fluid density")
-    g.add_argument("--sphericity", type=float, default=1.0, help="for haider_levenspiel")
+    g.add_argument("--sphericity", type=float, help="particle sphericity for haider_levenspiel (default 1)")
     g.add_argument(
         "--drag-region",
         nargs=6,
@@ -153,54 +153,53 @@ def _columns(spec: str | None):
 
 
 def _is_sequence(path: str | Path) -> bool:
-    from .seqfile import is_sequence_file
-
-    return is_sequence_file(path)
-
-
-def _open_field(path: str, args, *, progress: bool = False):
-    """A steady Dataset or a FlowSequence, from any supported input."""
-    from .io import read_field
-    from .sequence import open_sequence
-
-    if not Path(path).exists():
-        raise _UserError(f"{path}: no such file")
-    kw = _grid_kwargs(args) if hasattr(args, "region") else {}
-    if kw == {} and getattr(args, "region", None) is None:
-        kw = {}
-    seq_opts = {}
-    if hasattr(args, "periodic"):
-        seq_opts = dict(
-            periodic=args.periodic or args.period is not None,
-            period=args.period,
-            extrapolation=args.extrapolation,
-            time_interpolation=args.time_interpolation,
-        )
-    if _is_sequence(path) or _has_time(path):
-        return open_sequence(path, interpolate=getattr(args, "interpolate", False), **(kw or {"grid": None}), **seq_opts)
-    read_kw = dict(
-        interpolate=getattr(args, "interpolate", False) or getattr(args, "scattered", False),
-        regular_mesh=not getattr(args, "scattered", False),
-        rho_file=getattr(args, "rho", None),
-        columns=_columns(getattr(args, "columns", None)),
-        progress=progress,
-    )
+    """A sequence file, or a NetCDF/HDF5 file with a ``time`` dimension."""
     from .io import file_kind
-
-    if file_kind(path) in ("text", "csv") and not kw:
-        kw = {"grid": "infer"}
-    return read_field(path, **kw, **read_kw)
-
-
-def _has_time(path: str | Path) -> bool:
-    from .io import file_kind
+    from .seqfile import looks_like_sequence_file
 
     if file_kind(path) not in ("netcdf", "hdf5"):
-        return False
+        return looks_like_sequence_file(path)
     from .io._frames import open_frames
 
     with open_frames(path) as src:
         return src.times is not None
+
+
+def _open_field(path: str, args, *, progress: bool = False):
+    """A steady ``xr.Dataset`` or a ``FlowSequence``, from any supported input."""
+    from .io import file_kind, read_field
+    from .sequence import open_sequence
+
+    if not Path(path).exists():
+        raise _UserError(f"{path}: no such file")
+    grid_kw = _grid_kwargs(args)
+    scattered = getattr(args, "scattered", False)
+    interpolate = getattr(args, "interpolate", False) or scattered
+    text_like = file_kind(path) in ("text", "csv")
+    if _is_sequence(path):
+        if text_like and not grid_kw:
+            grid_kw = {"grid": "infer"}
+        return open_sequence(
+            path,
+            periodic=args.periodic or args.period is not None,
+            period=args.period,
+            extrapolation=args.extrapolation,
+            time_interpolation=args.time_interpolation,
+            interpolate=interpolate,
+            regular_mesh=not scattered,
+            **grid_kw,
+        )
+    if text_like and not grid_kw:
+        grid_kw = {"grid": "infer"}
+    return read_field(
+        path,
+        interpolate=interpolate,
+        regular_mesh=not scattered,
+        rho_file=args.rho,
+        columns=_columns(args.columns),
+        progress=progress,
+        **grid_kw,
+    )
 
 
 # -- commands -----------------------------------------------------------------
@@ -211,7 +210,7 @@ def _cmd_convert(args) -> int:
     if out.exists() and not args.force:
         raise _UserError(f"{out} exists; pass --force to overwrite it")
     dtype = "float32" if args.float32 else None
-    if _is_sequence(args.input) or _has_time(args.input):
+    if _is_sequence(args.input):
         from .sequence import convert_sequence
 
         seq = _open_field(args.input, args)
@@ -245,38 +244,62 @@ def _cmd_info(args) -> int:
     return 0
 
 
-def _cmd_drag(args) -> int:
-    from .force import DragForce, law_from_options, read_particles, write_forces
-    from .regions import Block
+def _law(args):
+    from .drag import law_from_options
 
-    field = _open_field(args.field, args)
-    law = law_from_options(
+    if args.fluid_viscosity is None:
+        raise _UserError("--fluid_viscosity is required (kinematic viscosity; 0 for the Newton regime)")
+    if args.fluid_density is None and not args.use_density_field:
+        raise _UserError("--fluid_density is required unless --use_density_field is given")
+    return law_from_options(
         args.model,
         cd=args.cd,
         fluid_viscosity=args.fluid_viscosity,
-        fluid_density=args.fluid_density,
+        fluid_density=args.fluid_density if args.fluid_density is not None else 0.0,
         sphericity=args.sphericity,
     )
-    grid = field.grid if hasattr(field, "grid") and not callable(field.grid) else None
-    if grid is None:
-        from .grid import Grid
 
-        grid = Grid.from_dataset(field)
-    region = Block(*args.drag_region) if args.drag_region else Block(*[v for ab in zip(grid.lo, grid.hi) for v in ab])
-    drag = DragForce(
+
+def _drag_force(field, args):
+    """The ``DragForce`` the model options describe, over ``field``."""
+    from .field import field_grid
+    from .force import DragForce
+    from .regions import Block
+
+    grid = field.grid if hasattr(field, "times") else field_grid(field)
+    if args.drag_region:
+        region = Block(*args.drag_region)
+    else:
+        region = Block(grid.lo[0], grid.hi[0], grid.lo[1], grid.hi[1], grid.lo[2], grid.hi[2])
+    return DragForce(
         field,
-        law,
+        _law(args),
         region=region,
         attenuate=args.attenuate,
         interpolate_run=args.interpolate_run == "yes",
         check_mesh=args.check_mesh,
         use_density_field=args.use_density_field,
     )
+
+
+def _cmd_drag(args) -> int:
+    from .force import read_particles, write_forces
+
+    out = Path(args.output)
+    if out.exists() and not args.force:
+        raise _UserError(f"{out} exists; pass --force to overwrite it")
+    field = _open_field(args.field, args)
+    drag = _drag_force(field, args)
     pos, vel, rad = read_particles(args.particles)
-    times = args.time if args.time else [None]
-    forces = [drag.compute(pos, vel, rad, time=t) for t in times]
-    write_forces(args.output, pos, forces, times=times, force=args.force)
-    print(f"wrote {args.output}: forces on {len(pos)} particles at {len(times)} time(s)")
+    times = args.time or [None]
+    if len(times) == 1:
+        write_forces(out, pos, drag.compute(pos, vel, rad, time=times[0]), time=times[0], force=args.force)
+    else:
+        for k, t in enumerate(times):
+            path = out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
+            write_forces(path, pos, drag.compute(pos, vel, rad, time=t), time=t, force=args.force)
+        out = out.with_name(f"{out.stem}_NNNN{out.suffix}")
+    print(f"wrote {out}: forces on {len(pos)} particles at {len(times)} time(s)")
     return 0
 
 
@@ -321,7 +344,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("field", metavar="FIELD_OR_SEQUENCE")
     p.add_argument("particles", metavar="PARTICLES.csv", help="CSV with columns x y z vx vy vz radius")
     p.add_argument("-o", "--output", required=True, help="forces: .csv or .nc")
-    p.add_argument("--time", type=float, action="append", help="time (repeat for several); needed for a sequence")
+    p.add_argument(
+        "--time",
+        type=float,
+        action="append",
+        help="time (needed for a sequence); repeat for several, written as OUTPUT_0000.csv, OUTPUT_0001.csv, ...",
+    )
     _add_read_options(p)
     _add_sequence_options(p)
     _add_model_options(p)

@@ -1,0 +1,141 @@
+"""The command line, run in-process: each command, and its error exits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import flowseq
+from flowseq.cli import main
+
+REGION = ["-1", "1", "-1", "1", "0", "1"]
+
+
+@pytest.fixture
+def text_field(tmp_path, rng):
+    """A 4 x 4 x 2 text field on Block(-1, 1, -1, 1, 0, 1) with bin size 0.5."""
+    grid = flowseq.Grid.from_region(flowseq.Block(-1, 1, -1, 1, 0, 1), 0.5)
+    ds = flowseq.make_field(grid, {"U_fluid": rng.normal(size=grid.shape + (3,)), "rho_fluid": 1 + rng.random(grid.shape)})
+    path = tmp_path / "U.txt"
+    flowseq.write_field(ds, path)
+    return path, ds
+
+
+def _one_error_line(capsys, match):
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("flowseq: error: ")
+    assert match in lines[0], lines[0]
+    assert "Traceback" not in err
+
+
+def test_coords_reproduces_reference_example(tmp_path, capsys):
+    out = tmp_path / "coords.txt"
+    assert main(["coords", "--region", *REGION, "--binsize", "1", "-o", str(out)]) == 0
+    rows = np.loadtxt(out, skiprows=1)
+    assert open(out).readline().split() == ["x", "y", "z"]
+    np.testing.assert_array_equal(rows, [[-0.5, -0.5, 0.5], [-0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.5, 0.5, 0.5]])
+    assert "4 bin centres" in capsys.readouterr().out
+    # exists: refused in one line, then --force overwrites
+    assert main(["coords", "--region", *REGION, "--binsize", "1", "-o", str(out)]) == 2
+    _one_error_line(capsys, "exists")
+    assert main(["coords", "--region", *REGION, "--binsize", "0.5", "-o", str(out), "--force"]) == 0
+    assert len(np.loadtxt(out, skiprows=1)) == 32
+
+
+def test_convert_text_to_netcdf_with_region(text_field, tmp_path):
+    path, ds = text_field
+    out = tmp_path / "U.nc"
+    assert main(["convert", str(path), str(out), "--region", *REGION, "--binsize", "0.5", "-q"]) == 0
+    back = flowseq.read_field(out)
+    np.testing.assert_array_equal(back["U_fluid"].values, ds["U_fluid"].values)
+    np.testing.assert_array_equal(back["rho_fluid"].values, ds["rho_fluid"].values)
+    assert flowseq.Grid.from_dataset(back) == flowseq.Grid.from_dataset(ds)
+
+
+def test_convert_infers_grid_and_stores_float32(text_field, tmp_path):
+    path, ds = text_field
+    out = tmp_path / "U32.h5"
+    assert main(["convert", str(path), str(out), "--float32", "-q"]) == 0
+    back = flowseq.read_field(out)
+    assert back["U_fluid"].dtype == np.float32
+    np.testing.assert_allclose(back["U_fluid"].values, ds["U_fluid"].values, rtol=1e-7)
+    assert flowseq.Grid.from_dataset(back).isclose(flowseq.Grid.from_dataset(ds))
+
+
+def test_convert_errors(text_field, tmp_path, capsys):
+    path, _ = text_field
+    assert main(["convert", str(tmp_path / "nope.txt"), str(tmp_path / "o.nc")]) == 2
+    _one_error_line(capsys, "no such file")
+    out = tmp_path / "o.nc"
+    out.write_text("keep me")
+    assert main(["convert", str(path), str(out), "-q"]) == 2
+    _one_error_line(capsys, "exists; pass --force")
+    assert out.read_text() == "keep me"
+    # a region that does not hold the points: the reader's error, one line
+    assert main(["convert", str(path), str(tmp_path / "p.nc"), "--region", "0", "1", "0", "1", "0", "1", "--binsize", "0.5", "-q"]) == 2
+    _one_error_line(capsys, "U.txt:")
+    assert not (tmp_path / "p.nc").exists()
+    assert main(["convert", str(path), str(tmp_path / "q.nc"), "--region", *REGION]) == 2
+    _one_error_line(capsys, "--region and --binsize go together")
+
+
+def test_info_reports_grid_and_value_ranges(text_field, tmp_path, capsys):
+    path, ds = text_field
+    out = tmp_path / "U.nc"
+    flowseq.write_field(ds, out)
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "4 x 4 x 2 cells (32)" in text
+    rho = ds["rho_fluid"].values
+    assert f"[{rho.min():.6g}, {rho.max():.6g}]" in text
+    assert "U_fluid" in text and "memory" in text
+
+
+def test_drag_matches_hand_calculation(tmp_path, capsys):
+    # uniform flow U = (2, 0, 0) over particles at rest: Schiller-Naumann by hand
+    grid = flowseq.Grid.from_region(flowseq.Block(0, 1, 0, 1, 0, 1), 0.25)
+    u = np.zeros(grid.shape + (3,))
+    u[..., 0] = 2.0
+    field = tmp_path / "U.nc"
+    flowseq.write_field(flowseq.make_field(grid, {"U_fluid": u}), field)
+    particles = tmp_path / "p.csv"
+    particles.write_text("x,y,z,vx,vy,vz,radius\n0.5,0.5,0.5,0,0,0,0.001\n0.2,0.7,0.1,0.5,0,0,0.002\n")
+    out = tmp_path / "f.csv"
+    args = ["drag", str(field), str(particles), "-o", str(out), "--fluid_viscosity", "1e-3", "--fluid_density", "1000"]
+    assert main(args) == 0
+    got = np.genfromtxt(out, delimiter=",", names=True)
+    for k, (v, r) in enumerate([(0.0, 0.001), (0.5, 0.002)]):
+        urel = 2.0 - v
+        re = urel * 2 * r / 1e-3
+        cd = max(0.44, 24 / re * (1 + 0.15 * re**0.687))
+        expected = 0.5 * 1000 * cd * math.pi * r * r * urel * urel
+        assert got["fx"][k] == pytest.approx(expected, rel=1e-12)
+        assert got["fy"][k] == 0 and got["fz"][k] == 0
+    assert main(args) == 2
+    _one_error_line(capsys, "exists")
+    assert main(["drag", str(field), str(particles), "-o", str(tmp_path / "g.csv"), "--fluid_density", "1"]) == 2
+    _one_error_line(capsys, "--fluid_viscosity is required")
+    assert main([*args[:4], str(tmp_path / "h.csv"), *args[5:], "--model", "magic"]) == 2
+    _one_error_line(capsys, "unknown drag law 'magic'")
+
+
+def test_usage_errors_are_one_line(capsys):
+    assert main(["frobnicate"]) == 2
+    _one_error_line(capsys, "invalid choice")
+    assert main(["coords", "--binsize", "1", "-o", "x.txt"]) == 2
+    _one_error_line(capsys, "--region")
+    assert main(["coords", "--region", *REGION, "--binsize", "1", "2", "-o", "x.txt"]) == 2
+    _one_error_line(capsys, "one number or three")
+
+
+@pytest.mark.parametrize("command", ["convert", "coords", "info", "drag", "track"])
+def test_help(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    assert "usage: flowseq " + command in capsys.readouterr().out
