@@ -19,7 +19,8 @@ from .regions import Block, Cone, Cylinder, Sphere
 from .sampling import sample
 from .script import from_script, parse_script
 from .sequence import FlowSequence, open_sequence
-from .track import track
+from .track import seed_particles, track
+from .trajectory import open_trajectories
 
 __version__ = "0.1.0"
 
@@ -47,6 +48,8 @@ __all__ = [
     "from_script",
     "parse_script",
     "track",
+    "seed_particles",
+    "open_trajectories",
     "FlowseqError",
     "FlowseqWarning",
 ]

@@ -304,13 +304,118 @@ def _cmd_drag(args) -> int:
 
 
 def _cmd_track(args) -> int:
-    from . import track as _track
+    from .track import run_sample
 
     if args.field is None and args.script is None:
-        summary = _track.run_sample(out_dir=".", force=args.force, progress=not args.quiet)
-        print(summary)
+        summary = run_sample(".", progress=not args.quiet)
+        print(summary["text"])
         return 0
-    return _track.run_cli(args)
+    if args.field is not None and args.script is not None:
+        raise _UserError("give a FIELD_OR_SEQUENCE or --script, not both")
+    return _track_configured(args)
+
+
+def _script_drag(args):
+    from .script import from_script
+
+    fixes = from_script(Path(args.script))
+    if args.fix is None:
+        if len(fixes) > 1:
+            raise _UserError(f"{args.script} defines several drag fixes ({', '.join(fixes)}); choose one with --fix")
+        return next(iter(fixes.values()))
+    if args.fix not in fixes:
+        raise _UserError(f"{args.script} has no drag fix {args.fix!r}; it has {', '.join(fixes)}")
+    return fixes[args.fix]
+
+
+def _track_configured(args) -> int:
+    from .force import read_particles
+    from .regions import Block
+    from .track import seed_particles, track
+
+    if args.t_end is None:
+        raise _UserError("--t-end is required (and --dt)")
+    if args.dt is None:
+        raise _UserError("--dt is required")
+    if args.script is not None:
+        drag = _script_drag(args)
+        default_name = Path(args.script).stem
+    else:
+        drag = _drag_force(_open_field(args.field, args), args)
+        default_name = Path(args.field).stem
+    if args.particles:
+        pos, vel, rad = read_particles(args.particles)
+    else:
+        region = Block(*args.seed_region) if args.seed_region else drag.region
+        pos, vel, rad = seed_particles(region, args.count, args.radius, seed=args.seed)
+        if args.start_with_fluid:
+            vel = drag.fluid_velocity(pos, time=args.t_start)
+    output = Path(args.output) if args.output else Path(f"{default_name}_tracks.nc")
+    ds = track(
+        drag,
+        pos,
+        vel,
+        rad,
+        args.particle_density,
+        t_start=args.t_start,
+        t_end=args.t_end,
+        dt=args.dt,
+        gravity=tuple(args.gravity),
+        buoyancy=args.buoyancy,
+        output=output,
+        output_every=args.output_every,
+        force=args.force,
+        progress=not args.quiet,
+        vtk=args.vtk,
+        plot=args.plot,
+        on_exit=args.on_exit,
+    )
+    z = ds["z"].values
+    print(
+        f"tracked {ds.sizes['trajectory']} particles from t = {args.t_start:g} to {args.t_end:g} "
+        f"({ds.sizes['obs']} records); mean height change {float((z[:, -1] - z[:, 0]).mean()):.4g}; wrote {output}"
+        + (f", {args.plot}" if args.plot else "")
+        + (f", {args.vtk}/" if args.vtk else "")
+    )
+    return 0
+
+
+def _add_track_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("particles and time stepping")
+    g.add_argument("--fix", help="which drag fix of --script to use (when it has several)")
+    g.add_argument("--particles", metavar="CSV", help="particles: columns x y z vx vy vz radius")
+    g.add_argument(
+        "--seed-region",
+        nargs=6,
+        type=float,
+        metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
+        help="seed particles at random in this block (default: the drag region)",
+    )
+    g.add_argument("-n", "--count", type=int, default=100, help="particles to seed (default 100)")
+    g.add_argument("--radius", type=float, default=1e-4, help="radius of seeded particles (default 1e-4)")
+    g.add_argument("--seed", type=int, default=0, help="random seed for seeding (default 0)")
+    g.add_argument(
+        "--start-with-fluid", action="store_true", help="seeded particles start with the local fluid velocity"
+    )
+    g.add_argument("--particle-density", type=float, default=2500.0, help="particle density (default 2500)")
+    g.add_argument("--t-start", type=float, default=0.0, help="start time (default 0)")
+    g.add_argument("--t-end", type=float, help="end time")
+    g.add_argument("--dt", type=float, help="time step (stable for any dt: the drag is integrated exponentially)")
+    g.add_argument(
+        "--gravity", nargs=3, type=float, default=(0.0, 0.0, -9.81), metavar=("GX", "GY", "GZ"), help="(default 0 0 -9.81)"
+    )
+    g.add_argument("--buoyancy", action="store_true", help="add buoyancy -rho_f V g")
+    g.add_argument(
+        "--on-exit",
+        choices=("continue", "stop"),
+        default="continue",
+        help="particles leaving the drag region go on under gravity, or stop there",
+    )
+    g = p.add_argument_group("outputs")
+    g.add_argument("-o", "--output", help="trajectory NetCDF file (default: <input name>_tracks.nc)")
+    g.add_argument("--output-every", type=int, default=1, help="record every k-th step (default 1)")
+    g.add_argument("--plot", metavar="PNG", help="draw the trajectories over a field slice (needs matplotlib)")
+    g.add_argument("--vtk", metavar="DIR", help="write ParaView particle files (.vtp + .pvd) into DIR")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -367,14 +472,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_track)
     return parser
-
-
-def _add_track_options(p: argparse.ArgumentParser) -> None:
-    try:
-        from .track import add_track_options
-    except ImportError:  # pragma: no cover - during development
-        return
-    add_track_options(p)
 
 
 def _version() -> str:

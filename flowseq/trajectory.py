@@ -1,0 +1,455 @@
+"""Particle trajectory output: an incremental CF trajectory NetCDF file and VTK particle files.
+
+:class:`TrajectoryWriter` appends one observation (all particles at one
+time) after another to a NetCDF file that follows the CF conventions for
+discrete sampling geometries (``featureType = "trajectory"``, orthogonal
+multidimensional representation with a time common to every trajectory).
+:func:`open_trajectories` reads such a file back in the layout
+:func:`flowseq.track` returns.  :class:`VTKSeriesWriter` writes one
+ParaView-readable ``.vtp`` file per output step plus a ``.pvd`` collection
+that carries the times.
+
+The trajectory file is the one documented exception to flowseq's rule that
+every output is written to a temporary name and renamed into place at the
+end: a long run must leave a readable file when it is interrupted.  So the
+file is written under ``<output>.part`` (``trajectories.nc.part``), synced to
+disk every ``flush_every`` observations, and renamed to ``<output>`` when the
+run completes.  An interrupted run leaves ``<output>.part``: a valid NetCDF
+file holding every observation up to the last sync (after a Python exception
+or Ctrl-C, every observation made), with the global attribute
+``flowseq_complete = 0`` (1 in a finished file).  It uses the NetCDF classic
+(64-bit offset) format, whose record dimension ``obs`` is appended by
+rewriting only a record count in the header, so the file stays readable by
+other processes while it grows and after a hard kill.  The classic format
+puts the record dimension first: on disk the variables are ``(obs,
+trajectory)``; :func:`open_trajectories` transposes them to ``(trajectory,
+obs)``.
+"""
+
+from __future__ import annotations
+
+import base64
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .errors import OutputExistsError
+from .io._atomic import atomic_output, check_writable
+
+__all__ = [
+    "TrajectoryWriter",
+    "VTKSeriesWriter",
+    "open_trajectories",
+    "trajectory_dataset",
+    "part_path",
+    "check_trajectory_target",
+    "STATE_VARIABLES",
+]
+
+#: the per-observation variables, in file order
+STATE_VARIABLES = ("x", "y", "z", "vx", "vy", "vz")
+
+#: the largest buffer of unwritten observations [bytes]; larger particle sets sync more often
+_BUFFER_BYTES = 64 * 2**20
+
+#: the NetCDF format of the trajectory file (see the module docstring)
+NETCDF_FORMAT = "NETCDF3_64BIT_OFFSET"
+
+_EXIT_ATTRS = {"long_name": "time the particle first left the drag region (NaN: never)"}
+
+_LONG_NAMES = {
+    "x": "particle position x",
+    "y": "particle position y",
+    "z": "particle position z",
+    "vx": "particle velocity x",
+    "vy": "particle velocity y",
+    "vz": "particle velocity z",
+}
+
+
+def _density_attrs(length_unit: str) -> dict[str, str]:
+    # SI lengths: SI density; otherwise the mass unit is unknown, so no units attribute
+    attrs = {"long_name": "particle density"}
+    if length_unit == "m":
+        attrs["units"] = "kg m-3"
+    return attrs
+
+
+def part_path(path: str | os.PathLike) -> Path:
+    """The name a trajectory file has while it is written: ``<path>.part``."""
+    path = Path(path)
+    return path.with_name(path.name + ".part")
+
+
+def _variable_attrs(length_unit: str, time_unit: str) -> dict[str, dict[str, str]]:
+    speed = f"{length_unit} {time_unit}-1"
+    attrs = {"time": {"standard_name": "time", "long_name": "time", "units": time_unit, "axis": "T"}}
+    for name in STATE_VARIABLES:
+        attrs[name] = {"long_name": _LONG_NAMES[name], "units": length_unit if name in "xyz" else speed}
+    for name in ("vx", "vy", "vz"):
+        attrs[name]["coordinates"] = "time x y z"
+    return attrs
+
+
+def _global_attrs(extra: Mapping | None) -> dict:
+    from . import __version__
+
+    attrs = {
+        "Conventions": "CF-1.8",
+        "featureType": "trajectory",
+        "title": "flowseq particle trajectories",
+        "source": f"flowseq {__version__} track",
+    }
+    for key, value in (extra or {}).items():
+        if value is None:
+            continue
+        if isinstance(value, bool):
+            value = int(value)
+        attrs[key] = value
+    return attrs
+
+
+def check_trajectory_target(path: str | os.PathLike, force: bool) -> Path:
+    """Refuse an existing ``path`` or ``<path>.part`` unless ``force``; returns ``path``."""
+    path = check_writable(path, force)
+    part = part_path(path)
+    if part.exists() and not force:
+        raise OutputExistsError(f"{part} exists (left by an interrupted run?); move it away or pass force=True (or --force)")
+    return path
+
+
+class TrajectoryWriter:
+    """Append particle states to a CF trajectory NetCDF file, syncing every ``flush_every``.
+
+    Parameters
+    ----------
+    path : path
+        The final file name.  It is written as ``<path>.part`` and renamed to
+        ``path`` by :meth:`close` with ``complete=True``.
+    n : int
+        Number of particles (trajectories).
+    radii, density : (n,) array, optional
+        Particle radius [length] and density [mass/length^3], stored per
+        trajectory as ``radius`` and ``particle_density``.
+    ids : (n,) int array, optional
+        Trajectory ids (default ``0 .. n-1``), the ``cf_role =
+        "trajectory_id"`` variable ``trajectory``.
+    force : bool
+        Overwrite an existing ``path`` (and a leftover ``<path>.part``).
+    flush_every : int
+        Observations buffered in memory between writes + syncs to disk (fewer
+        when they would take more than 64 MiB).
+    length_unit, time_unit : str
+        ``units`` attributes (flowseq is unit-agnostic; SI by default).
+    attrs : mapping, optional
+        Extra global attributes (run parameters).
+
+    Notes
+    -----
+    Use it as a context manager: leaving the block normally finishes the
+    file; leaving it through an exception writes what is buffered, closes
+    the file and leaves it under ``<path>.part`` with ``flowseq_complete = 0``.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        n: int,
+        *,
+        radii=None,
+        density=None,
+        ids=None,
+        force: bool = False,
+        flush_every: int = 10,
+        length_unit: str = "m",
+        time_unit: str = "s",
+        attrs: Mapping | None = None,
+    ):
+        import netCDF4
+
+        self.path = check_trajectory_target(path, force)
+        self.force = bool(force)
+        self.part = part_path(self.path)
+        self.n = int(n)
+        # buffered observations hold 6 float64 per particle: keep the buffer under _BUFFER_BYTES
+        self.flush_every = max(1, min(int(flush_every), _BUFFER_BYTES // max(1, 48 * self.n)))
+        self._buffer: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._exit_time: np.ndarray | None = None
+        self.n_written = 0
+        self.closed = False
+        nc = netCDF4.Dataset(self.part, "w", format=NETCDF_FORMAT)
+        self._nc = nc
+        try:
+            nc.createDimension("trajectory", self.n)
+            nc.createDimension("obs", None)
+            var = nc.createVariable("trajectory", "i4", ("trajectory",))
+            var.setncatts({"cf_role": "trajectory_id", "long_name": "particle index"})
+            var[:] = np.arange(self.n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32)
+            vattrs = _variable_attrs(length_unit, time_unit)
+            var = nc.createVariable("time", "f8", ("obs",))
+            var.setncatts(vattrs["time"])
+            for name in STATE_VARIABLES:
+                var = nc.createVariable(name, "f8", ("obs", "trajectory"))
+                var.setncatts(vattrs[name])
+            if radii is not None:
+                var = nc.createVariable("radius", "f8", ("trajectory",))
+                var.setncatts({"long_name": "particle radius", "units": length_unit})
+                var[:] = np.broadcast_to(np.asarray(radii, dtype=np.float64), (self.n,))
+            if density is not None:
+                var = nc.createVariable("particle_density", "f8", ("trajectory",))
+                var.setncatts(_density_attrs(length_unit))
+                var[:] = np.broadcast_to(np.asarray(density, dtype=np.float64), (self.n,))
+            var = nc.createVariable("exit_time", "f8", ("trajectory",), fill_value=np.nan)
+            var.setncatts(_EXIT_ATTRS | {"units": time_unit})
+            gattrs = _global_attrs(attrs)
+            gattrs["flowseq_complete"] = np.int32(0)
+            nc.setncatts(gattrs)
+            nc.sync()
+        except BaseException:
+            nc.close()
+            self.part.unlink(missing_ok=True)
+            raise
+
+    def append(self, time: float, positions: np.ndarray, velocities: np.ndarray, exit_time=None) -> None:
+        """Add one observation: all particles at ``time`` (and the exit times known so far)."""
+        if exit_time is not None:
+            self._exit_time = np.array(exit_time, dtype=np.float64)
+        self._buffer.append((float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64)))
+        if len(self._buffer) >= self.flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered observations and sync the file to disk."""
+        if self.closed:
+            return
+        if self._buffer:
+            j0 = self.n_written
+            j1 = j0 + len(self._buffer)
+            nc = self._nc
+            nc["time"][j0:j1] = np.array([b[0] for b in self._buffer])
+            pos = np.stack([b[1] for b in self._buffer])  # (k, n, 3)
+            vel = np.stack([b[2] for b in self._buffer])
+            for c, name in enumerate(("x", "y", "z")):
+                nc[name][j0:j1, :] = pos[:, :, c]
+            for c, name in enumerate(("vx", "vy", "vz")):
+                nc[name][j0:j1, :] = vel[:, :, c]
+            self.n_written = j1
+            self._buffer.clear()
+        if self._exit_time is not None:
+            self._nc["exit_time"][:] = self._exit_time
+            self._exit_time = None
+        self._nc.sync()
+
+    def close(self, complete: bool = True) -> Path:
+        """Flush and close; with ``complete`` mark the file finished and rename it to ``path``.
+
+        Returns the path of the file on disk (``path``, or ``<path>.part``
+        when not complete).
+        """
+        if self.closed:
+            return self.path if complete else self.part
+        try:
+            self.flush()
+            if complete:
+                # same-size attribute value: the header does not grow, no data moves
+                self._nc.setncattr("flowseq_complete", np.int32(1))
+        finally:
+            self._nc.close()
+            self.closed = True
+        if not complete:
+            return self.part
+        if self.path.exists() and not self.force:
+            raise OutputExistsError(f"{self.path} appeared while the run was writing {self.part}; it is left there")
+        os.replace(self.part, self.path)
+        return self.path
+
+    def __enter__(self) -> TrajectoryWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(complete=exc_type is None)
+
+
+def trajectory_dataset(
+    times,
+    positions,
+    velocities,
+    *,
+    radii=None,
+    density=None,
+    ids=None,
+    exit_time=None,
+    length_unit: str = "m",
+    time_unit: str = "s",
+    attrs: Mapping | None = None,
+) -> xr.Dataset:
+    """Build the trajectory dataset in memory, decoded as :func:`open_trajectories` decodes the file.
+
+    Parameters
+    ----------
+    times : (n_obs,) array
+    positions, velocities : (n_obs, n, 3) arrays
+    """
+    times = np.asarray(times, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64).reshape(len(times), -1, 3)
+    velocities = np.asarray(velocities, dtype=np.float64).reshape(len(times), -1, 3)
+    n = positions.shape[1]
+    vattrs = _variable_attrs(length_unit, time_unit)
+    variables: dict[str, xr.Variable] = {
+        "trajectory": xr.Variable(
+            "trajectory",
+            np.arange(n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32),
+            {"cf_role": "trajectory_id", "long_name": "particle index"},
+        ),
+        "time": xr.Variable("obs", times, vattrs["time"]),
+    }
+    for c, name in enumerate(("x", "y", "z")):
+        variables[name] = xr.Variable(("trajectory", "obs"), positions[:, :, c].T.copy(), vattrs[name])
+    for c, name in enumerate(("vx", "vy", "vz")):
+        variables[name] = xr.Variable(("trajectory", "obs"), velocities[:, :, c].T.copy(), vattrs[name])
+    if radii is not None:
+        variables["radius"] = xr.Variable(
+            "trajectory", np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,)).copy(),
+            {"long_name": "particle radius", "units": length_unit},
+        )
+    if density is not None:
+        variables["particle_density"] = xr.Variable(
+            "trajectory", np.broadcast_to(np.asarray(density, dtype=np.float64), (n,)).copy(),
+            _density_attrs(length_unit),
+        )
+    exits = np.full(n, np.nan) if exit_time is None else np.asarray(exit_time, dtype=np.float64)
+    variables["exit_time"] = xr.Variable("trajectory", exits, _EXIT_ATTRS | {"units": time_unit, "_FillValue": np.nan})
+    gattrs = _global_attrs(attrs)
+    gattrs["flowseq_complete"] = np.int32(1)
+    raw = xr.Dataset(variables, attrs=gattrs)
+    return xr.decode_cf(raw)
+
+
+def open_trajectories(path: str | os.PathLike, **kwargs) -> xr.Dataset:
+    """Open a trajectory file written by :func:`flowseq.track`, variables as ``(trajectory, obs)``.
+
+    Works on a finished file and on the ``.part`` file of an interrupted or
+    running run (it then holds the observations up to the last sync).
+    Extra keywords go to :func:`xarray.open_dataset`.
+    """
+    ds = xr.open_dataset(path, engine="netcdf4", **kwargs)
+    return ds.transpose("trajectory", "obs", ...)
+
+
+# ---------------------------------------------------------------------------
+# VTK
+
+
+def _b64_block(arr: np.ndarray) -> str:
+    """VTK XML inline binary: base64 of a UInt32 byte count followed by the raw little-endian bytes."""
+    raw = np.ascontiguousarray(arr).astype(arr.dtype.newbyteorder("<"), copy=False).tobytes()
+    return base64.b64encode(np.uint32(len(raw)).astype("<u4").tobytes() + raw).decode("ascii")
+
+
+def _ascii_block(arr: np.ndarray) -> str:
+    flat = np.ascontiguousarray(arr).ravel()
+    fmt = "%d" if flat.dtype.kind in "iu" else "%.17g"
+    return " ".join(np.char.mod(fmt, flat).tolist())
+
+
+_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.int64): "Int64", np.dtype(np.int32): "Int32"}
+
+
+class VTKSeriesWriter:
+    """Write particle states as ParaView-readable XML PolyData (``.vtp``) files plus a ``.pvd`` collection.
+
+    Parameters
+    ----------
+    folder : path
+        Created if missing.  Files are ``<prefix>_000000.vtp``, ... and
+        ``<prefix>.pvd`` (the collection, with the time of each file).
+    prefix : str
+    binary : bool
+        Inline base64 binary data (default) or ASCII.
+    force : bool
+        Overwrite files of an earlier run with the same prefix; without it,
+        any existing ``<prefix>.pvd`` or ``<prefix>_*.vtp`` is refused.
+
+    Notes
+    -----
+    Each file (and the rewritten ``.pvd`` after each step) goes through
+    :func:`~flowseq.io._atomic.atomic_output`, so an interrupted run leaves
+    complete files and a ``.pvd`` that lists exactly them.  Point data:
+    ``velocity`` (3), ``speed``, ``radius`` and ``id``.
+    """
+
+    def __init__(self, folder: str | os.PathLike, *, prefix: str = "particles", binary: bool = True, force: bool = False):
+        self.folder = Path(folder)
+        self.prefix = prefix
+        self.binary = binary
+        self.force = force
+        if self.folder.exists() and not self.folder.is_dir():
+            raise OutputExistsError(f"VTK output {self.folder} exists and is not a folder")
+        if self.folder.is_dir() and not force:
+            n_old = len(list(self.folder.glob(f"{prefix}_*.vtp")))
+            has_pvd = (self.folder / f"{prefix}.pvd").exists()
+            if n_old or has_pvd:
+                what = f"{n_old} {prefix}_*.vtp file(s)" + (f" and {prefix}.pvd" if has_pvd else "")
+                raise OutputExistsError(
+                    f"{self.folder} already holds the VTK output of an earlier run ({what}); "
+                    "choose another folder or pass force=True (or --force)"
+                )
+        if not self.folder.parent.exists():
+            raise OutputExistsError(f"cannot write VTK files into {self.folder}: folder {self.folder.parent} does not exist")
+        self.folder.mkdir(exist_ok=True)
+        self.entries: list[tuple[float, str]] = []
+
+    @property
+    def pvd_path(self) -> Path:
+        return self.folder / f"{self.prefix}.pvd"
+
+    def _array(self, parent: ET.Element, name: str | None, arr: np.ndarray, ncomp: int = 1) -> None:
+        el = ET.SubElement(parent, "DataArray", type=_VTK_TYPES[arr.dtype])
+        if name:
+            el.set("Name", name)
+        if ncomp != 1:
+            el.set("NumberOfComponents", str(ncomp))
+        el.set("format", "binary" if self.binary else "ascii")
+        el.text = _b64_block(arr) if self.binary else _ascii_block(arr)
+
+    def write(self, time: float, positions, velocities, radii, ids=None) -> Path:
+        """Write one output step; returns the ``.vtp`` path."""
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        vel = np.ascontiguousarray(velocities, dtype=np.float64)
+        n = pos.shape[0]
+        rad = np.ascontiguousarray(np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,)))
+        pid = np.arange(n, dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
+        root = ET.Element("VTKFile", type="PolyData", version="0.1", byte_order="LittleEndian")
+        poly = ET.SubElement(root, "PolyData")
+        piece = ET.SubElement(
+            poly, "Piece", NumberOfPoints=str(n), NumberOfVerts=str(n), NumberOfLines="0", NumberOfStrips="0", NumberOfPolys="0"
+        )
+        pdata = ET.SubElement(piece, "PointData", Vectors="velocity", Scalars="radius")
+        self._array(pdata, "velocity", vel, 3)
+        self._array(pdata, "speed", np.sqrt(np.einsum("ij,ij->i", vel, vel)))
+        self._array(pdata, "radius", rad)
+        self._array(pdata, "id", pid)
+        points = ET.SubElement(piece, "Points")
+        self._array(points, "Points", pos, 3)
+        verts = ET.SubElement(piece, "Verts")
+        self._array(verts, "connectivity", np.arange(n, dtype=np.int64))
+        self._array(verts, "offsets", np.arange(1, n + 1, dtype=np.int64))
+        name = f"{self.prefix}_{len(self.entries):06d}.vtp"
+        target = self.folder / name
+        with atomic_output(target, force=True) as tmp:
+            ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+        self.entries.append((float(time), name))
+        self._write_pvd()
+        return target
+
+    def _write_pvd(self) -> None:
+        root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
+        coll = ET.SubElement(root, "Collection")
+        for t, name in self.entries:
+            ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="0", file=name)
+        with atomic_output(self.pvd_path, force=True) as tmp:
+            ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
