@@ -139,3 +139,9 @@ def test_help(command, capsys):
         main([command, "--help"])
     assert exc.value.code == 0
     assert "usage: flowseq " + command in capsys.readouterr().out
+
+
+def test_columns_on_whitespace_text_is_an_error(text_field):
+    path, _ = text_field
+    with pytest.raises(flowseq.FlowseqError, match="whitespace-separated text"):
+        flowseq.read_field(path, grid="infer", columns={"x": "x"})

@@ -48,10 +48,13 @@ def file_kind(path: str | os.PathLike) -> FileKind:
     try:
         with open(p, "rb") as fh:
             head = fh.read(8)
+            first_line = head + fh.readline(4096)
     except OSError:
         return "text"
     if head.startswith(_CDF_MAGIC) or head.startswith(_HDF5_MAGIC):
         return "netcdf"
+    if b"," in first_line:  # a comma-separated export whatever its suffix (Fluent writes .txt, .dat, none)
+        return "csv"
     return "text"
 
 
@@ -107,8 +110,8 @@ def read_field(
         ``False`` for scattered points (implies ``interpolate``).
     rho_file : path, optional
         A separate density file (header ``x y z rho_fluid``) on the same grid.
-    columns : mapping, optional
-        CSV: which column holds ``x``, ``y``, ``z`` and each variable, e.g.
+    columns : mapping or str, optional
+        CSV (a file whose header line has commas, or a ``.csv``): which column holds ``x``, ``y``, ``z`` and each variable, e.g.
         ``{"x": "Points:0", "y": "Points:1", "z": "Points:2", "U_x": "U:0", ...}``.
     window : (lo, hi), optional
         Read only the cells covering the box ``lo..hi`` plus ``halo`` cells.
@@ -143,7 +146,12 @@ def read_field(
                 f"reading the text/CSV file {path} needs a grid: pass region= and binsize=, grid=Grid(...), "
                 "or grid='infer' when the points are the centres of a regular lattice"
             )
-        if kind == "csv" or columns is not None:
+        if columns is not None and kind != "csv":
+            raise FlowseqError(
+                f"columns= maps the headers of a comma-separated file, but {path} is whitespace-separated text; "
+                "its header line 'x y z ...' names the columns already"
+            )
+        if kind == "csv":
             ds = csv_.read_csv(
                 path, columns=columns, grid=target, interpolate=interpolate, regular_mesh=regular_mesh, progress=progress
             )
