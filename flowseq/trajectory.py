@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .io.netcdf_ import NETCDF_LOCK
 from .errors import OutputExistsError
 from .io._atomic import atomic_output, check_writable
 
@@ -181,6 +182,10 @@ class TrajectoryWriter:
         self._exit_time: np.ndarray | None = None
         self.n_written = 0
         self.closed = False
+        with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
+            self._create(netCDF4, ids, radii, density, length_unit, time_unit, attrs)
+
+    def _create(self, netCDF4, ids, radii, density, length_unit, time_unit, attrs) -> None:
         nc = netCDF4.Dataset(self.part, "w", format=NETCDF_FORMAT)
         self._nc = nc
         try:
@@ -224,6 +229,10 @@ class TrajectoryWriter:
 
     def flush(self) -> None:
         """Write the buffered observations and sync the file to disk."""
+        with NETCDF_LOCK:
+            self._flush()
+
+    def _flush(self) -> None:
         if self.closed:
             return
         if self._buffer:
@@ -252,14 +261,15 @@ class TrajectoryWriter:
         """
         if self.closed:
             return self.path if complete else self.part
-        try:
-            self.flush()
-            if complete:
-                # same-size attribute value: the header does not grow, no data moves
-                self._nc.setncattr("flowseq_complete", np.int32(1))
-        finally:
-            self._nc.close()
-            self.closed = True
+        with NETCDF_LOCK:
+            try:
+                self._flush()
+                if complete:
+                    # same-size attribute value: the header does not grow, no data moves
+                    self._nc.setncattr("flowseq_complete", np.int32(1))
+            finally:
+                self._nc.close()
+                self.closed = True
         if not complete:
             return self.part
         if self.path.exists() and not self.force:

@@ -646,6 +646,15 @@ class FrameSource:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def __del__(self):
+        # a source the user forgot to close: close its handle under the lock, so
+        # that garbage collection never runs library calls beside another thread's read
+        try:
+            if getattr(self, "_handle", None) is not None:
+                self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
+
     def __repr__(self) -> str:
         t = "steady" if self.times is None else f"{len(self)} frames, t = {self.times[0]:.6g}..{self.times[-1]:.6g}"
         return f"<{type(self).__name__} {self.path} ({t}; {', '.join(self.variables)}; {self.grid.describe()})>"
