@@ -1,9 +1,789 @@
-"""Placeholder: being written."""
+"""Drag forces on particles from a steady or transient field: :class:`DragForce`.
+
+This module holds
+
+- :class:`SteadySource`, the *field-source protocol* (what ``DragForce`` and
+  :func:`flowseq.sample` need from a field) and its implementation for a
+  steady ``xr.Dataset``; :class:`~flowseq.sequence.FlowSequence` implements the
+  same protocol for transient fields;
+- :class:`DragForce`, configuration checked once at construction, then one
+  fused numba pass per call (region test, gather, trilinear or bin value,
+  time blend, MRF, drag law) — see :mod:`flowseq._kernels`;
+- :func:`read_particles` / :func:`write_forces`, the particle and force files
+  of ``flowseq drag``, and :func:`~flowseq.drag.law_from_options`
+  (re-exported from :mod:`flowseq.drag`).
+"""
 
 from __future__ import annotations
 
+import math
+import os
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from . import _kernels as _k
+from .drag import DragLaw, law_from_options
+from .errors import FieldError, FlowseqError, FlowseqWarning, MeshCheckError, ParticleInputError, RegionError
+from .field import DENSITY, VELOCITY, field_grid
+from .grid import Grid
+from .io._atomic import atomic_output
+from .regions import CONE, CYLINDER, Region
+
+__all__ = [
+    "SteadySource",
+    "as_source",
+    "DragForce",
+    "read_particles",
+    "write_forces",
+    "law_from_options",
+    "PARTICLE_COLUMNS",
+]
+
+#: columns of a particle file, in the order :func:`read_particles` returns them
+PARTICLE_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
+
+_FLOAT_TYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_F64 = np.dtype(np.float64)
+
+
+# ==========================================================================
+# field sources
+
+
+class SteadySource:
+    """A steady field (an ``xr.Dataset``) seen through the field-source protocol.
+
+    Parameters
+    ----------
+    ds : xr.Dataset
+        A field (SPEC §2) without a ``time`` dimension (or with one frame).
+
+    Notes
+    -----
+    **Field-source protocol.**  :class:`DragForce` and :func:`flowseq.sample`
+    accept an ``xr.Dataset`` (wrapped in this class) or any object with:
+
+    ``grid`` : :class:`~flowseq.grid.Grid`
+        The grid every frame lives on.
+    ``variables`` : collection of str
+        Names of the variables available (``"U_fluid"``, ``"rho_fluid"``, ...).
+    ``is_transient`` : bool
+        ``True`` when the field depends on time; ``time=None`` is then refused
+        by ``DragForce`` ("a FlowSequence needs a time: pass time=...").
+    ``frames_at(time, names) -> list[tuple[float, dict[str, np.ndarray]]]``
+        The weights and arrays of the 1, 2 or 4 frames whose weighted sum is
+        the field at ``time`` (``time`` a float, or ``None`` for a steady
+        source): linear blending gives ``[(1 - w, F_k), (w, F_k+1)]``, a
+        cubic blend four frames, a steady field ``[(1.0, F)]``, a time equal
+        to a frame time may give ``[(1.0, F_k)]``.  Each dict maps every
+        requested name to a **C-contiguous** array in canonical cell order:
+        vectors ``(nx, ny, nz, 3)``, scalars ``(nx, ny, nz)``, float32 or
+        float64 (all frames of one call the same dtype; a density of another
+        dtype than the velocity is converted per call).  The arrays are only
+        read, and only during the call; they may be reused afterwards.
+        Out-of-range times raise the source's own error (e.g.
+        ``TimeRangeError``).  A source may accept the optional keyword
+        ``npoints`` (the number of particles of the call, e.g. to decide
+        whether to blend the frames on the grid once instead of per particle);
+        ``DragForce`` passes it when the signature has it.
+
+    A non-transient source is asked once, at ``DragForce`` construction, with
+    ``time=None``; its arrays are kept.
+    """
+
+    is_transient = False
+
+    def __init__(self, ds: xr.Dataset):
+        if not isinstance(ds, xr.Dataset):
+            raise FieldError(f"a steady field must be an xarray.Dataset, got {type(ds).__name__}")
+        if "time" in ds.dims:
+            nt = ds.sizes["time"]
+            if nt != 1:
+                raise FieldError(
+                    f"the dataset has a time dimension with {nt} frames; open it with "
+                    "flowseq.open_sequence(path) for a transient field, or pick one frame with ds.isel(time=k)"
+                )
+            ds = ds.isel(time=0)
+        self.grid: Grid = field_grid(ds)
+        self.variables: tuple[str, ...] = tuple(str(n) for n in ds.data_vars)
+        self._ds = ds
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def array(self, name: str) -> np.ndarray:
+        """The stored array of ``name``: ``(nx, ny, nz[, 3])``, C-contiguous, float32 or float64."""
+        if name not in self._arrays:
+            self._arrays[name] = _storage_array(self._ds, name, self.grid)
+        return self._arrays[name]
+
+    def frames_at(self, time, names: Sequence[str]) -> list[tuple[float, dict[str, np.ndarray]]]:
+        """``[(1.0, {name: array})]``: a steady field is one frame at every time."""
+        return [(1.0, {n: self.array(n) for n in names})]
+
+    def __repr__(self) -> str:
+        return f"SteadySource({self.grid.describe()}, variables={list(self.variables)})"
+
+
+def _storage_array(ds: xr.Dataset, name: str, grid: Grid) -> np.ndarray:
+    """``ds[name]`` as a C-contiguous ``(nx, ny, nz[, 3])`` array, float32/float64 kept as stored."""
+    if name not in ds.data_vars:
+        raise FieldError(f"the field has no variable {name!r}; it has {', '.join(map(str, ds.data_vars)) or 'none'}")
+    var = ds[name]
+    spatial = ("x", "y", "z")
+    extra = [d for d in var.dims if d not in spatial]
+    if any(d not in var.dims for d in spatial) or extra not in ([], ["component"]):
+        raise FieldError(f"variable {name!r} has dimensions {var.dims}; expected (x, y, z) or (x, y, z, component)")
+    if extra and var.sizes["component"] != 3:
+        raise FieldError(f"variable {name!r} has {var.sizes['component']} components; a vector has 3")
+    var = var.transpose(*spatial, *extra)
+    arr = np.asarray(var.values)
+    if arr.dtype not in _FLOAT_TYPES:
+        if arr.dtype.kind not in "fiu":
+            raise FieldError(f"variable {name!r} has dtype {arr.dtype}; a field variable must hold numbers")
+        arr = arr.astype(np.float64)
+    arr = np.ascontiguousarray(arr)
+    if arr.shape[:3] != grid.shape:
+        raise FieldError(f"variable {name!r} has spatial shape {arr.shape[:3]}, the grid has {grid.shape}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        bad = np.argwhere(~finite)[0]
+        cell = tuple(int(v) for v in bad[:3])
+        centre = grid.lo + (np.array(cell) + 0.5) * grid.spacing
+        raise FieldError(
+            f"variable {name!r} has {int((~finite).sum())} non-finite values, the first {float(arr[tuple(bad)])!r} "
+            f"in cell {cell} (centre {', '.join(f'{c:.6g}' for c in centre)}); fill them before sampling"
+        )
+    return arr
+
+
+def as_source(field):
+    """A field-source for ``field``: a :class:`SteadySource` for a Dataset, the object itself otherwise."""
+    if isinstance(field, xr.Dataset):
+        return SteadySource(field)
+    if all(hasattr(field, a) for a in ("grid", "variables", "is_transient", "frames_at")):
+        return field
+    raise FieldError(
+        f"a field must be an xarray.Dataset (steady) or a FlowSequence (transient), got {type(field).__name__}"
+    )
+
+
+class _Frames:
+    """Frames of one call flattened for the kernels: ``(ncells, C)`` read-only views, weights, count."""
+
+    __slots__ = ("ufr", "rfr", "tw", "nframes")
+
+    def __init__(self, ufr, rfr, tw, nframes):
+        self.ufr = ufr
+        self.rfr = rfr
+        self.tw = tw
+        self.nframes = nframes
+
+
+def _flat_view(arr: np.ndarray, shape: tuple, ncomp: int, name: str, k: int) -> np.ndarray:
+    if not isinstance(arr, np.ndarray) or arr.shape != shape:
+        got = getattr(arr, "shape", type(arr).__name__)
+        raise FieldError(f"frame {k} of the field source: {name!r} has shape {got}, expected {shape}")
+    if not arr.flags.c_contiguous:
+        arr = np.ascontiguousarray(arr)
+    view = arr.reshape(-1, ncomp) if ncomp > 1 else arr.reshape(-1)
+    view = view.view()
+    view.flags.writeable = False
+    return view
+
+
+def _prepare_frames(frames, grid: Grid, names: Sequence[str], use_rho: bool) -> _Frames:
+    """Check a ``frames_at`` answer and flatten it for the kernels."""
+    if not isinstance(frames, (list, tuple)) or not 1 <= len(frames) <= 4:
+        n = len(frames) if isinstance(frames, (list, tuple)) else type(frames).__name__
+        raise FieldError(f"a field source must give 1 to 4 frames (weight, arrays), got {n}")
+    vec_shape = grid.shape + (3,)
+    us, rs, ws = [], [], []
+    for k, item in enumerate(frames):
+        try:
+            w, arrays = item
+            u = arrays[VELOCITY]
+            r = arrays[DENSITY] if use_rho else None
+        except (TypeError, ValueError, KeyError) as exc:
+            raise FieldError(
+                f"frame {k} of the field source must be (weight, {{{', '.join(map(repr, names))}: array}}), "
+                f"got {type(item).__name__} ({exc})"
+            ) from None
+        us.append(_flat_view(u, vec_shape, 3, VELOCITY, k))
+        if use_rho:
+            rs.append(_flat_view(r, grid.shape, 1, DENSITY, k))
+        ws.append(float(w))
+    dtypes = {u.dtype for u in us}
+    if len(dtypes) > 1 or next(iter(dtypes)) not in _FLOAT_TYPES:
+        us = [_readonly(u.astype(np.float64)) for u in us]
+    dt = us[0].dtype
+    if use_rho:
+        rs = [r if r.dtype == dt else _readonly(r.astype(dt)) for r in rs]
+    else:
+        rs = [_readonly(np.zeros(1, dtype=dt))]
+    n = len(us)
+    ufr = tuple(us[k] if k < n else us[0] for k in range(4))
+    rfr = tuple(rs[k] if k < len(rs) else rs[0] for k in range(4))
+    tw = np.zeros(4)
+    tw[:n] = ws
+    return _Frames(ufr, rfr, tw, n)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+# ==========================================================================
+# particle input
+
+
+def _fmt_row(row) -> str:
+    return "(" + ", ".join(f"{float(v):.6g}" for v in row) + ")"
+
+
+def _as_particle_array(name: str, value, ndim: int) -> np.ndarray:
+    arr = value if type(value) is np.ndarray else np.asarray(value)
+    if arr.dtype not in _FLOAT_TYPES:
+        if arr.dtype.kind not in "fiu":
+            raise ParticleInputError(f"{name} must be an array of numbers, got dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
+    if arr.ndim != ndim or (ndim == 2 and arr.shape[1] != 3):
+        want = "(N, 3)" if ndim == 2 else "(N,)"
+        raise ParticleInputError(f"{name} must have shape {want}, got {arr.shape}")
+    return arr
+
+
+def _particle_arrays(positions, velocities, radii):
+    """Check shapes and dtypes; return C-contiguous arrays of one dtype (float32 or float64)."""
+    pos = _as_particle_array("positions", positions, 2)
+    vel = _as_particle_array("velocities", velocities, 2)
+    rad = _as_particle_array("radii", radii, 1)
+    n = pos.shape[0]
+    if vel.shape[0] != n or rad.shape[0] != n:
+        raise ParticleInputError(
+            f"positions, velocities and radii must describe the same particles: got {n}, {vel.shape[0]} and {rad.shape[0]} rows"
+        )
+    if not (pos.dtype == vel.dtype == rad.dtype):
+        pos, vel, rad = pos.astype(np.float64), vel.astype(np.float64), rad.astype(np.float64)
+    if not pos.flags.c_contiguous:
+        pos = np.ascontiguousarray(pos)
+    if not vel.flags.c_contiguous:
+        vel = np.ascontiguousarray(vel)
+    if not rad.flags.c_contiguous:
+        rad = np.ascontiguousarray(rad)
+    return pos, vel, rad
+
+
+def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
+    """The first particle index with a non-finite value: (index, array name, value)."""
+    best = None
+    for name, a in arrays.items():
+        bad = ~np.isfinite(a)
+        if a.ndim == 2:
+            rows = np.flatnonzero(bad.any(axis=1))
+        else:
+            rows = np.flatnonzero(bad)
+        if rows.size and (best is None or rows[0] < best[0]):
+            i = int(rows[0])
+            row = a[i]
+            value = float(row[np.flatnonzero(~np.isfinite(row))[0]]) if a.ndim == 2 else float(row)
+            best = (i, name, value)
+    return best
+
+
+def _check_out(out, n: int) -> np.ndarray:
+    if out is None:
+        return np.empty((n, 3))
+    if not isinstance(out, np.ndarray) or out.dtype != _F64 or out.shape != (n, 3):
+        got = f"{out.dtype} array of shape {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__
+        raise FlowseqError(f"out must be a float64 array of shape ({n}, 3), got {got}")
+    if not out.flags.c_contiguous or not out.flags.writeable:
+        raise FlowseqError("out must be a C-contiguous, writeable array (e.g. np.empty((N, 3)))")
+    return out
+
+
+# ==========================================================================
+# DragForce
+
+_NO_MRF = np.zeros((0, _k.MRF_ROW))
+
 
 class DragForce:
-    def __init__(self, *a, **k):
-        raise NotImplementedError("DragForce")
+    """Drag on particles from a steady or transient fluid field (``fix dragforce/field``).
 
+    Parameters
+    ----------
+    field : xr.Dataset or FlowSequence
+        A steady field (Dataset with ``U_fluid``) or any field source (see
+        :class:`SteadySource` for the protocol), e.g. a ``FlowSequence``.
+    model : DragLaw
+        The drag law with its ``fluid_viscosity`` [length^2/time] and
+        ``fluid_density`` [mass/length^3], e.g. ``SchillerNaumann(2e-4, 1000)``.
+    region : Block, Cylinder, Cone or Sphere
+        Only particles inside it (its true shape; the surface counts as
+        inside) feel drag; all others get exactly zero.  Its bounding box
+        must lie within the field's grid.
+    attenuate : float
+        Factor [-] (>= 0) applied to every force.
+    interpolate_run : bool
+        ``True``: trilinear between cell centres (held constant in the half
+        cells at the faces); ``False``: the value of the bin holding the
+        particle.
+    check_mesh : bool
+        Refuse particles (in the region) whose diameter exceeds the field's
+        smallest bin size (:class:`~flowseq.errors.MeshCheckError`).
+    use_density_field : bool
+        Use the field's ``rho_fluid``, sampled like the velocity, instead of
+        the model's constant ``fluid_density``.
+    mrf : MRF or list of MRF, optional
+        Rotating regions (SPEC §6): inside one, the particle position is
+        rotated into the frozen-rotor field and the sampled velocity rotated
+        back.  Needs ``time``.
+
+    Notes
+    -----
+    For a particle at ``x`` with velocity ``v`` and radius ``r``:
+
+    .. math::
+
+        U = u(x) - v, \\quad Re = |U|\\,2r/\\nu, \\quad A = \\pi r^2,
+
+        F = a \\cdot \\tfrac12 \\rho\\, C_d(Re)\\, A\\, |U|\\, U
+
+    with ``a`` = ``attenuate``.  It is evaluated as
+    ``F = a rho pi r nu (Cd Re)/4 U`` so that ``U = 0`` gives exactly 0; with
+    ``nu = 0`` the law's Newton-regime ``Cd`` is used.
+
+    Examples
+    --------
+    >>> import numpy as np, flowseq
+    >>> grid = flowseq.Grid((0, 0, 0), (1, 1, 1), (4, 4, 4))
+    >>> u = np.zeros(grid.shape + (3,)); u[..., 0] = 1.0
+    >>> field = flowseq.make_field(grid, {"U_fluid": u})
+    >>> drag = flowseq.DragForce(field, flowseq.Stokes(1e-3, 1000.0), region=flowseq.Block(0, 1, 0, 1, 0, 1))
+    >>> f = drag.compute(np.array([[0.5, 0.5, 0.5]]), np.zeros((1, 3)), np.array([1e-3]))
+    >>> bool(np.isclose(f[0, 0], 3 * np.pi * 1.0 * 2e-3 * 1.0))   # 3 pi mu d U
+    True
+    """
+
+    def __init__(
+        self,
+        field,
+        model: DragLaw,
+        *,
+        region: Region,
+        attenuate: float = 1.0,
+        interpolate_run: bool = True,
+        check_mesh: bool = False,
+        use_density_field: bool = False,
+        mrf=None,
+    ):
+        self.source = as_source(field)
+        grid: Grid = self.source.grid
+        self.grid = grid
+        if not isinstance(model, DragLaw):
+            raise FlowseqError(
+                f"model must be a drag law such as flowseq.SchillerNaumann(fluid_viscosity, fluid_density), "
+                f"got {type(model).__name__}"
+            )
+        self.model = model
+        if not isinstance(region, Region):
+            raise RegionError(f"region must be a Block, Cylinder, Cone or Sphere, got {type(region).__name__}")
+        _check_in_grid("region", region, grid)
+        self.region = region
+        try:
+            att = float(attenuate)
+        except (TypeError, ValueError):
+            raise FlowseqError(f"attenuate must be a number, got {attenuate!r}") from None
+        if not math.isfinite(att) or att < 0:
+            raise FlowseqError(f"attenuate must be a finite number >= 0, got {attenuate!r}")
+        self.attenuate = att
+        self.interpolate_run = bool(interpolate_run)
+        self.check_mesh = bool(check_mesh)
+        self.use_density_field = bool(use_density_field)
+        variables = set(self.source.variables)
+        if VELOCITY not in variables:
+            raise FieldError(f"the field has no {VELOCITY!r} (fluid velocity); it has {', '.join(sorted(variables)) or 'nothing'}")
+        if self.use_density_field and DENSITY not in variables:
+            raise FieldError(
+                f"use_density_field=True needs a {DENSITY!r} variable in the field; read it with "
+                f"read_field(..., rho_file=...) (file_rho in a DEM script), or give the model a fluid_density instead"
+            )
+        if not self.use_density_field and model.fluid_density == 0.0:
+            warnings.warn(
+                f"{model!r} has fluid_density 0 and use_density_field is off: every drag force will be zero",
+                FlowseqWarning,
+                stacklevel=2,
+            )
+        self.mrf = _mrf_list(mrf, grid)
+        self._names = (VELOCITY, DENSITY) if self.use_density_field else (VELOCITY,)
+        # everything the kernels need, built once
+        self._geom = np.concatenate([grid.lo, grid.spacing]).astype(np.float64)
+        self._shape = np.array(grid.shape, dtype=np.int64)
+        self._rcode = int(region.kernel_code)
+        self._rprm = np.ascontiguousarray(region.kernel_params, dtype=np.float64).reshape(1, 8)
+        self._lcode = int(model.kernel_code)
+        self._lprm = np.ascontiguousarray(model.kernel_params, dtype=np.float64)
+        self._phys = np.array([model.fluid_viscosity, model.fluid_density, att, float(np.min(grid.spacing))])
+        self._frames: _Frames | None = None
+        self._pass_npoints = _accepts_keyword(self.source.frames_at, "npoints")
+        if not self.source.is_transient:
+            self._frames = _prepare_frames(self.source.frames_at(None, self._names), grid, self._names, self.use_density_field)
+
+    # -- properties --------------------------------------------------------
+    @property
+    def is_transient(self) -> bool:
+        """Whether the field depends on time (``time`` is then required)."""
+        return bool(self.source.is_transient)
+
+    @property
+    def storage_dtype(self) -> np.dtype | None:
+        """dtype of the stored velocity (float32 or float64; ``None`` for a transient source, known per call)."""
+        return None if self._frames is None else self._frames.ufr[0].dtype
+
+    def __repr__(self) -> str:
+        return (
+            f"DragForce({self.model!r}, region={self.region!r}, attenuate={self.attenuate!r}, "
+            f"interpolate_run={self.interpolate_run}, check_mesh={self.check_mesh}, "
+            f"use_density_field={self.use_density_field}, mrf={len(self.mrf)} region(s), grid: {self.grid.describe()})"
+        )
+
+    # -- per call ----------------------------------------------------------
+    def _frames_for(self, time, npoints: int) -> _Frames:
+        if self._frames is not None:
+            return self._frames
+        if time is None:
+            raise FlowseqError("a FlowSequence needs a time: pass time=... to compute() / fluid_velocity()")
+        if self._pass_npoints:
+            frames = self.source.frames_at(time, self._names, npoints=npoints)
+        else:
+            frames = self.source.frames_at(time, self._names)
+        return _prepare_frames(frames, self.grid, self._names, self.use_density_field)
+
+    def _mrf_rows(self, time) -> np.ndarray:
+        if not self.mrf:
+            return _NO_MRF
+        if time is None:
+            raise FlowseqError("an MRF region rotates with time: pass time=... to compute() / fluid_velocity()")
+        return np.stack([_k.mrf_row(m.region, m.angular_velocity, m.velocity == "relative", time) for m in self.mrf])
+
+    @staticmethod
+    def _check_time(time):
+        if time is None:
+            return None
+        try:
+            t = float(time)
+        except (TypeError, ValueError):
+            raise FlowseqError(f"time must be a number, got {time!r}") from None
+        if not math.isfinite(t):
+            raise FlowseqError(f"time must be finite, got {time!r}")
+        return t
+
+    def compute(self, positions, velocities, radii, time=None, out=None) -> np.ndarray:
+        """Drag force on each particle.
+
+        Parameters
+        ----------
+        positions, velocities : (N, 3) array_like
+            Particle positions [length] and velocities [length/time]
+            (float32 or float64).
+        radii : (N,) array_like
+            Particle radii [length], >= 0.
+        time : float, optional
+            [time]; required for a transient field or with an MRF, ignored
+            for a steady field.
+        out : (N, 3) float64 ndarray, optional
+            C-contiguous array to fill in place (and return).  Its contents
+            are unspecified if an error is raised.
+
+        Returns
+        -------
+        (N, 3) float64 ndarray
+            Force [mass length/time^2]; exactly 0 for particles outside the region.
+
+        Raises
+        ------
+        ParticleInputError
+            Wrong shapes, a non-finite value or a negative radius (naming the
+            first bad particle).
+        MeshCheckError
+            ``check_mesh=True`` and a particle in the region is larger than
+            the smallest bin.
+        """
+        pos, vel, rad = _particle_arrays(positions, velocities, radii)
+        n = pos.shape[0]
+        out = _check_out(out, n)
+        t = self._check_time(time)
+        fr = self._frames_for(t, n)
+        mrf = self._mrf_rows(t)
+        if n == 0:
+            return out
+        args = (
+            pos, vel, rad, fr.ufr, fr.rfr, fr.tw, fr.nframes, self._geom, self._shape, self._rcode, self._rprm,
+            self._lcode, self._lprm, self._phys, self.interpolate_run, self.use_density_field, self.check_mesh, mrf, out,
+        )
+        nbad, nneg, nmesh = _k.run(_k.drag_serial, _k.drag_parallel, n, *args)
+        if nbad or nneg or nmesh:
+            self._raise_particle_error(pos, vel, rad, nbad, nneg, nmesh)
+        return out
+
+    def _raise_particle_error(self, pos, vel, rad, nbad, nneg, nmesh):
+        if nbad:
+            i, name, value = _first_nonfinite(positions=pos, velocities=vel, radii=rad)
+            raise ParticleInputError(
+                f"particle {i}: {name} has the non-finite value {value!r} ({nbad} particle(s) affected); "
+                "positions, velocities and radii must be finite"
+            )
+        if nneg:
+            i = int(np.flatnonzero(rad < 0)[0])
+            raise ParticleInputError(f"particle {i}: radius {float(rad[i])!r} is negative ({nneg} particle(s)); radii must be >= 0")
+        hmin = float(self._phys[3])
+        big = np.flatnonzero((2.0 * rad.astype(np.float64) > hmin) & self.region.contains(pos))
+        i = int(big[0]) if big.size else -1
+        d = float(2.0 * rad[i]) if big.size else float("nan")
+        raise MeshCheckError(
+            f"check_mesh: particle {i} in the region has diameter {d:.6g}, larger than the smallest bin size "
+            f"{hmin:.6g} of the field's grid ({nmesh} particle(s) too large); use a coarser grid, "
+            "smaller particles, or check_mesh=False"
+        )
+
+    def _fluid(self, positions, time, want_rho: bool):
+        pos = _as_particle_array("positions", positions, 2)
+        if not pos.flags.c_contiguous:
+            pos = np.ascontiguousarray(pos)
+        n = pos.shape[0]
+        t = self._check_time(time)
+        fr = self._frames_for(t, n)
+        mrf = self._mrf_rows(t)
+        out_u = np.empty((n, 3))
+        out_rho = np.empty(n if want_rho else 1)
+        if n:
+            nbad = _k.run(
+                _k.fluid_serial,
+                _k.fluid_parallel,
+                n,
+                pos, fr.ufr, fr.rfr, fr.tw, fr.nframes, self._geom, self._shape, self._rcode, self._rprm,
+                float(self._phys[1]), self.interpolate_run, self.use_density_field, want_rho, mrf, out_u, out_rho,
+            )
+            if nbad:
+                i, name, value = _first_nonfinite(positions=pos)
+                raise ParticleInputError(f"particle {i}: {name} has the non-finite value {value!r}; positions must be finite")
+        return out_u, out_rho
+
+    def fluid_velocity(self, positions, time=None) -> np.ndarray:
+        """The fluid velocity the drag sees at each position.
+
+        Parameters
+        ----------
+        positions : (N, 3) array_like
+            [length].
+        time : float, optional
+            As for :meth:`compute`.
+
+        Returns
+        -------
+        (N, 3) float64 ndarray
+            [length/time]: the sampled (time-blended, MRF-rotated) velocity
+            for positions inside the region, 0 outside it (where particles do
+            not see the fluid).  To sample the field anywhere on its grid use
+            :func:`flowseq.sample`.
+        """
+        return self._fluid(positions, time, False)[0]
+
+    def fluid_density(self, positions, time=None) -> np.ndarray:
+        """The fluid density the drag uses at each position: (N,) [mass/length^3], 0 outside the region."""
+        return self._fluid(positions, time, True)[1]
+
+
+def _accepts_keyword(fn, name: str) -> bool:
+    """Whether ``fn`` takes the keyword ``name`` (signature inspected once, at construction)."""
+    import inspect
+
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return name in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+
+
+def _check_in_grid(what: str, region: Region, grid: Grid) -> None:
+    lo, hi = region.bounds
+    if not grid.contains_box(lo, hi):
+        raise RegionError(
+            f"the {what} {region!r} reaches beyond the field's grid: its bounding box is "
+            f"({', '.join(f'{v:.6g}' for v in lo)}) .. ({', '.join(f'{v:.6g}' for v in hi)}), the grid covers "
+            f"({', '.join(f'{v:.6g}' for v in grid.lo)}) .. ({', '.join(f'{v:.6g}' for v in grid.hi)}); "
+            f"use a smaller region or a field that covers it"
+        )
+
+
+def _mrf_list(mrf, grid: Grid) -> tuple:
+    """``mrf`` as a tuple of MRF objects (``region``, ``angular_velocity``, ``velocity``), checked."""
+    if mrf is None:
+        return ()
+    items = list(mrf) if isinstance(mrf, (list, tuple)) else [mrf]
+    for m in items:
+        region = getattr(m, "region", None)
+        w = getattr(m, "angular_velocity", None)
+        if not isinstance(region, Region) or w is None:
+            raise FlowseqError(f"mrf must be a flowseq.MRF or a list of them, got {type(m).__name__}")
+        if region.kernel_code not in (CYLINDER, CONE):
+            raise RegionError(f"an MRF region must be a Cylinder or Cone (its axis is the rotation axis), got {region!r}")
+        if getattr(m, "velocity", "absolute") not in ("absolute", "relative"):
+            raise FlowseqError(f"MRF velocity must be 'absolute' or 'relative', got {m.velocity!r}")
+        if not math.isfinite(float(w)):
+            raise FlowseqError(f"MRF angular_velocity must be finite, got {w!r}")
+        _check_in_grid("MRF region", region, grid)
+    return tuple(items)
+
+
+# ==========================================================================
+# particle and force files
+
+
+def _split(line: str, comma: bool) -> list[str]:
+    if comma:
+        return [t.strip().strip('"').strip("'").strip() for t in line.rstrip("\r\n").split(",")]
+    return line.split()
+
+
+def read_particles(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a particle file: a header naming ``x y z vx vy vz radius``, then one line per particle.
+
+    Parameters
+    ----------
+    path : path
+        Text file, comma- or whitespace-separated (decided by the header
+        line); the columns may come in any order, extra columns are ignored,
+        blank lines are skipped.
+
+    Returns
+    -------
+    positions : (N, 3) float64 ndarray
+    velocities : (N, 3) float64 ndarray
+    radii : (N,) float64 ndarray
+
+    Raises
+    ------
+    ParticleInputError
+        Missing header columns, a line with the wrong number of columns, a
+        token that is not a number, a non-finite value or a negative radius;
+        the message starts with ``path:line:``.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise ParticleInputError(f"{path}: no such particle file")
+    header = None
+    header_line = 0
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if line.strip():
+                header, header_line = line, lineno
+                break
+    if header is None:
+        raise ParticleInputError(f"{path}: the file is empty; expected a header line 'x y z vx vy vz radius'")
+    comma = "," in header
+    names = [t.lower() for t in _split(header, comma)]
+    missing = [c for c in PARTICLE_COLUMNS if c not in names]
+    if missing:
+        raise ParticleInputError(
+            f"{path}:{header_line}: the header must name the columns {' '.join(PARTICLE_COLUMNS)} "
+            f"(comma or whitespace separated); missing {', '.join(missing)} in {header.strip()!r}"
+        )
+    cols = [names.index(c) for c in PARTICLE_COLUMNS]
+    data = None
+    try:
+        frame = pd.read_csv(
+            path,
+            sep="," if comma else r"\s+",
+            header=None,
+            skiprows=header_line,
+            skip_blank_lines=True,
+            dtype=np.float64,
+            engine="c",
+        )
+        values = frame.to_numpy(dtype=np.float64)
+        if values.shape[1] == len(names):
+            data = values[:, cols]
+            if not (np.isfinite(values).all() and (data[:, 6] >= 0).all()):
+                data = None
+    except pd.errors.EmptyDataError:
+        data = np.empty((0, len(PARTICLE_COLUMNS)))
+    except (ValueError, pd.errors.ParserError):
+        data = None
+    if data is None:
+        _scan_particle_file(path, header_line, names, comma)  # raises with the line
+        raise ParticleInputError(f"{path}: could not be read as a particle table")  # pragma: no cover
+    return np.ascontiguousarray(data[:, 0:3]), np.ascontiguousarray(data[:, 3:6]), np.ascontiguousarray(data[:, 6])
+
+
+def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: bool) -> None:
+    """Find the first bad line of a particle file and raise an error naming it (error path only)."""
+    ncol = len(names)
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if lineno <= header_line or not line.strip():
+                continue
+            tokens = _split(line, comma)
+            if len(tokens) != ncol:
+                raise ParticleInputError(f"{path}:{lineno}: expected {ncol} columns ({' '.join(names)}), got {len(tokens)}")
+            for name, tok in zip(names, tokens):
+                try:
+                    v = float(tok)
+                except ValueError:
+                    raise ParticleInputError(f"{path}:{lineno}: {tok!r} in column {name} is not a number") from None
+                if not math.isfinite(v):
+                    raise ParticleInputError(f"{path}:{lineno}: value {tok!r} in column {name} is not finite")
+                if name == "radius" and v < 0:
+                    raise ParticleInputError(f"{path}:{lineno}: radius {tok} is negative")
+
+
+def write_forces(path: str | os.PathLike, positions, forces, *, force: bool = False, time: float | None = None) -> Path:
+    """Write particle positions and forces: ``.csv`` or ``.nc`` by suffix.
+
+    Parameters
+    ----------
+    path : path
+        ``.csv``: header ``x,y,z,fx,fy,fz`` (``time,`` first when ``time`` is
+        given), full-precision values.  ``.nc``: NetCDF with variables
+        ``x, y, z, fx, fy, fz`` over the dimension ``particle`` (and a scalar
+        ``time``).
+    positions, forces : (N, 3) array_like
+        [length], [force].
+    force : bool
+        Overwrite an existing file.
+    time : float, optional
+        The time the forces were computed at.
+
+    The file is written beside the target and renamed into place (atomic).
+    """
+    p = Path(path)
+    pos = np.asarray(positions, dtype=np.float64)
+    f = np.asarray(forces, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3 or f.shape != pos.shape:
+        raise FlowseqError(f"positions and forces must both have shape (N, 3), got {pos.shape} and {f.shape}")
+    suffix = p.suffix.lower()
+    if suffix not in (".csv", ".nc"):
+        raise FlowseqError(f"cannot write forces to {p}: the file name must end in .csv or .nc")
+    columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "fx": f[:, 0], "fy": f[:, 1], "fz": f[:, 2]}
+    with atomic_output(p, force=force) as tmp:
+        if suffix == ".csv":
+            import pandas as pd
+
+            table = pd.DataFrame(columns)
+            if time is not None:
+                table.insert(0, "time", float(time))
+            table.to_csv(tmp, index=False)
+        else:
+            units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
+            ds = xr.Dataset({k: ("particle", v, {"long_name": f"particle {k}", "units": units[k]}) for k, v in columns.items()})
+            if time is not None:
+                ds = ds.assign_coords(time=float(time))
+            ds.attrs["title"] = "drag forces on particles (flowseq)"
+            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+    return p

@@ -115,7 +115,7 @@ class Block(Region):
         return out
 
     def __repr__(self) -> str:
-        (xl, yl, zl), (xh, yh, zh) = self.lo, self.hi
+        (xl, yl, zl), (xh, yh, zh) = self.lo.tolist(), self.hi.tolist()
         return f"Block({xl!r}, {xh!r}, {yl!r}, {yh!r}, {zl!r}, {zh!r})"
 
 
@@ -276,5 +276,5 @@ class Sphere(Region):
         return out
 
     def __repr__(self) -> str:
-        x, y, z = self.center
+        x, y, z = self.center.tolist()
         return f"Sphere({x!r}, {y!r}, {z!r}, {self.radius!r})"

@@ -1,8 +1,199 @@
-"""Placeholder: being written."""
+"""Spatial sampling: the value of any field variable at arbitrary points.
+
+:func:`sample` (and :class:`Sampler`, which keeps the prepared arrays for
+repeated calls) evaluates a vector (``U_fluid``, ...) or scalar
+(``rho_fluid``, ...) variable of a steady field or a transient field source at
+N points, with the rules of SPEC §5:
+
+- ``interpolate_run=True``: trilinear between cell centres
+  ``lo + (k + 0.5) h``.  In the half cell between the outermost centre and
+  the grid face the value is held constant along that axis, and an axis with
+  a single cell is constant throughout.
+- ``interpolate_run=False``: the value of the bin ``floor((p - lo)/h)``
+  holding the point (a point on the ``hi`` face is in the last bin).
+
+Points must lie within the grid (up to a rounding tolerance of ``1e-9`` of
+the extent); a point outside is an error naming it and the grid's bounds.
+The kernels are in :mod:`flowseq._kernels`; the drag computation
+(:class:`flowseq.DragForce`) uses the same cell location and gather.
+"""
 
 from __future__ import annotations
 
+import math
 
-def sample(*a, **k):
-    raise NotImplementedError("sample")
+import numpy as np
 
+from . import _kernels as _k
+from .errors import FieldError, FlowseqError, ParticleInputError
+from .force import _accepts_keyword, as_source
+
+__all__ = ["sample", "Sampler"]
+
+
+def _fmt(v) -> str:
+    return ", ".join(f"{float(x):.6g}" for x in v)
+
+
+class Sampler:
+    """Repeated sampling of one variable of a field.
+
+    Parameters
+    ----------
+    field : xr.Dataset or field source
+        A steady field, or a transient source such as a ``FlowSequence``
+        (see :class:`flowseq.force.SteadySource` for the protocol).
+    name : str
+        The variable, e.g. ``"U_fluid"`` or ``"rho_fluid"``.
+    interpolate_run : bool
+        Trilinear (``True``) or bin value (``False``).
+
+    A steady field's array is prepared once here; calls then cost only the
+    kernel.
+    """
+
+    def __init__(self, field, name: str, interpolate_run: bool = True):
+        self.source = as_source(field)
+        self.grid = self.source.grid
+        self.name = str(name)
+        if self.name not in set(self.source.variables):
+            raise FieldError(
+                f"the field has no variable {self.name!r}; it has {', '.join(sorted(map(str, self.source.variables))) or 'none'}"
+            )
+        self.interpolate_run = bool(interpolate_run)
+        g = self.grid
+        self._geom = np.concatenate([g.lo, g.spacing]).astype(np.float64)
+        self._shape = np.array(g.shape, dtype=np.int64)
+        self._tol = 1e-9 * np.maximum(np.abs(g.hi - g.lo), 1.0)
+        self._steady = None
+        self._pass_npoints = _accepts_keyword(self.source.frames_at, "npoints")
+        if not self.source.is_transient:
+            self._steady = self._prepare(self.source.frames_at(None, [self.name]))
+
+    def _prepare(self, frames):
+        if not isinstance(frames, (list, tuple)) or not 1 <= len(frames) <= 4:
+            raise FieldError(f"a field source must give 1 to 4 frames (weight, arrays), got {frames!r:.80}")
+        arrays, weights = [], []
+        for k, (w, d) in enumerate(frames):
+            a = d[self.name]
+            if not isinstance(a, np.ndarray) or a.shape[:3] != self.grid.shape or a.ndim not in (3, 4):
+                raise FieldError(
+                    f"frame {k} of the field source: {self.name!r} has shape {getattr(a, 'shape', None)}, "
+                    f"expected {self.grid.shape} or {self.grid.shape + (3,)}"
+                )
+            ncomp = 1 if a.ndim == 3 else a.shape[3]
+            flat = np.ascontiguousarray(a).reshape(-1, ncomp).view()
+            flat.flags.writeable = False
+            arrays.append(flat)
+            weights.append(float(w))
+        if len({(a.dtype, a.shape) for a in arrays}) > 1 or arrays[0].dtype not in (np.float32, np.float64):
+            arrays = [a.astype(np.float64) for a in arrays]
+            for a in arrays:
+                a.flags.writeable = False
+        n = len(arrays)
+        fr = tuple(arrays[k] if k < n else arrays[0] for k in range(4))
+        tw = np.zeros(4)
+        tw[:n] = weights
+        return fr, tw, n, frames[0][1][self.name].ndim == 3
+
+    def __call__(self, points, time=None) -> np.ndarray:
+        """Values at ``points`` ((N, 3) or a single (3,) point) [units of the variable].
+
+        Returns ``(N, 3)`` for a vector, ``(N,)`` for a scalar (``(3,)`` or
+        ``()`` for a single point), float64.
+        """
+        pts = np.asarray(points)
+        single = pts.ndim == 1 and pts.shape == (3,)
+        if single:
+            pts = pts[None, :]
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.dtype.kind not in "fiu":
+            raise ParticleInputError(f"points must be an array of numbers with shape (N, 3), got {pts.dtype} {pts.shape}")
+        if pts.dtype not in (np.float32, np.float64):
+            pts = pts.astype(np.float64)
+        pts = np.ascontiguousarray(pts)
+        if self._steady is not None:
+            fr, tw, nf, scalar = self._steady
+        else:
+            if time is None:
+                raise FlowseqError("a FlowSequence needs a time: pass time=... to sample()")
+            t = float(time)
+            if not math.isfinite(t):
+                raise FlowseqError(f"time must be finite, got {time!r}")
+            if self._pass_npoints:
+                frames = self.source.frames_at(t, [self.name], npoints=pts.shape[0])
+            else:
+                frames = self.source.frames_at(t, [self.name])
+            fr, tw, nf, scalar = self._prepare(frames)
+        out = np.empty((pts.shape[0], fr[0].shape[1]))
+        if pts.shape[0]:
+            nbad, nout = _k.run(
+                _k.sample_serial, _k.sample_parallel, pts.shape[0],
+                pts, fr, tw, nf, self._geom, self._shape, self._tol, self.interpolate_run, out,
+            )
+            if nbad:
+                i = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
+                raise ParticleInputError(f"point {i} ({_fmt(pts[i])}) has a non-finite coordinate; points must be finite")
+            if nout:
+                g = self.grid
+                outside = np.any((pts < g.lo - self._tol) | (pts > g.hi + self._tol), axis=1)
+                i = int(np.flatnonzero(outside)[0])
+                raise ParticleInputError(
+                    f"point {i} ({_fmt(pts[i])}) lies outside the grid, which covers ({_fmt(g.lo)}) .. ({_fmt(g.hi)}) "
+                    f"({nout} point(s) outside); sample only points within the grid"
+                )
+        if scalar:
+            out = out[:, 0]
+        return out[0] if single else out
+
+
+def sample(field, name: str, points, interpolate_run: bool = True, time=None) -> np.ndarray:
+    """Sample the field variable ``name`` at ``points``.
+
+    Parameters
+    ----------
+    field : xr.Dataset or field source
+        A steady field, or a transient one such as a ``FlowSequence``.
+    name : str
+        Variable name: a vector such as ``"U_fluid"`` or a scalar such as
+        ``"rho_fluid"``.
+    points : (N, 3) array_like
+        Positions [length] within the grid (a single ``(3,)`` point is accepted).
+    interpolate_run : bool
+        ``True`` (default): trilinear between cell centres, held constant in
+        the half cells next to the faces and along single-cell axes;
+        ``False``: the value of the bin holding the point.
+    time : float, optional
+        [time]; required for a transient field, ignored for a steady one.
+
+    Returns
+    -------
+    ndarray
+        ``(N, 3)`` for a vector, ``(N,)`` for a scalar; float64.
+
+    Raises
+    ------
+    ParticleInputError
+        A point outside the grid (naming it and the grid's bounds) or with a
+        non-finite coordinate.
+    FieldError
+        ``name`` is not a variable of the field.
+
+    Notes
+    -----
+    Along each axis, with ``t = (p - lo)/h - 0.5``, ``i = floor(t)`` and
+    ``f = t - i``, the value is ``(1 - f) v_i + f v_{i+1}``; ``t <= 0`` uses
+    ``v_0`` and ``t >= n - 1`` uses ``v_{n-1}``.  The three axes combine to
+    the usual trilinear blend of the 8 surrounding centres.  For repeated
+    sampling of one variable use :class:`Sampler`.
+
+    Examples
+    --------
+    >>> import numpy as np, flowseq
+    >>> grid = flowseq.Grid((0, 0, 0), (4, 1, 1), (4, 1, 1))
+    >>> x, _, _ = grid.centers()
+    >>> rho = np.broadcast_to(x[:, None, None], grid.shape).copy()   # rho = x at the centres
+    >>> field = flowseq.make_field(grid, {"rho_fluid": rho})
+    >>> flowseq.sample(field, "rho_fluid", [[0.2, 0.5, 0.5], [1.7, 0.5, 0.5], [3.9, 0.1, 0.9]])
+    array([0.5, 1.7, 3.5])
+    """
+    return Sampler(field, name, interpolate_run)(points, time)
