@@ -291,6 +291,8 @@ def _cmd_drag(args) -> int:
     field = _open_field(args.field, args)
     drag = _drag_force(field, args)
     pos, vel, rad = read_particles(args.particles)
+    if hasattr(field, "times") and not args.time:
+        raise _UserError(f"{args.field} is a transient sequence: give the time(s) with --time T")
     times = args.time or [None]
     if len(times) == 1:
         write_forces(out, pos, drag.compute(pos, vel, rad, time=times[0]), time=times[0], force=args.force)

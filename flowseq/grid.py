@@ -135,6 +135,10 @@ class Grid:
         h = np.array([fill if v is None else v for v in h])
         lo = np.array([c[0] for c in axes]) - 0.5 * h
         hi = np.array([c[-1] for c in axes]) + 0.5 * h
+        # centres read from text carry rounding: give the faces their shortest decimal
+        # within 1e-9 of a cell (0.01 - 0.02/2 is 0, not 1.7e-18)
+        lo = np.array([_snap(v, 1e-9 * hh) for v, hh in zip(lo, h)])
+        hi = np.array([_snap(v, 1e-9 * hh) for v, hh in zip(hi, h)])
         return cls(lo, hi, tuple(c.size for c in axes))
 
     @classmethod
@@ -254,6 +258,15 @@ class Grid:
             f"{self.shape[0]} x {self.shape[1]} x {self.shape[2]} cells ({self.ncells}), "
             f"lo ({_fmt_vec(self.lo)}), hi ({_fmt_vec(self.hi)}), spacing ({_fmt_vec(h)})"
         )
+
+
+def _snap(value: float, tol: float) -> float:
+    """The number with the fewest decimals within ``tol`` of ``value``."""
+    for decimals in range(0, 18):
+        cand = round(value, decimals)
+        if abs(cand - value) <= tol:
+            return float(cand)
+    return float(value)
 
 
 def _fmt_vec(v: Sequence[float]) -> str:

@@ -64,7 +64,13 @@ def describe(obj, path: str | None = None) -> str:
     else:
         spacing = "one frame"
     lines.append(f"  times: {times[0]:.6g} .. {times[-1]:.6g} ({spacing})")
-    lines.append(f"  period: {seq.period:.6g}" if seq.period is not None else "  period: none (not periodic)")
+    file_period = getattr(seq, "file_period", None)
+    if seq.period is not None:
+        lines.append(f"  period: {seq.period:.6g} (periodic)")
+    elif file_period is not None:
+        lines.append(f"  period: {file_period:.6g} in the file, but opened as not periodic (use --periodic)")
+    else:
+        lines.append("  period: none (not periodic)")
     first = seq.frame(0)
     lines.append("  variables (frame 0):")
     lines += ["  " + s for s in _variable_lines(first)]

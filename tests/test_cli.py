@@ -145,3 +145,51 @@ def test_columns_on_whitespace_text_is_an_error(text_field):
     path, _ = text_field
     with pytest.raises(flowseq.FlowseqError, match="whitespace-separated text"):
         flowseq.read_field(path, grid="infer", columns={"x": "x"})
+
+
+@pytest.fixture
+def sequence_file(tmp_path):
+    """Three NetCDF frames, U_x = 1 + t, and a sequence file with a period line."""
+    grid = flowseq.Grid((0, 0, 0), (1, 1, 1), (4, 4, 4))
+    lines = ["# a comment, with a comma", "period 3"]
+    for k, t in enumerate([0.0, 1.0, 2.0]):
+        u = np.zeros(grid.shape + (3,))
+        u[..., 0] = 1.0 + t
+        flowseq.write_field(flowseq.make_field(grid, {"U_fluid": u}), tmp_path / f"U_{k}.nc")
+        lines.append(f"{t} U_{k}.nc")
+    path = tmp_path / "run.seq"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_info_on_a_sequence(sequence_file, capsys):
+    assert main(["info", str(sequence_file)]) == 0
+    text = capsys.readouterr().out
+    assert "transient sequence of 3 frames" in text
+    assert "times: 0 .. 2 (dt 1)" in text
+    assert "period: 3 in the file, but opened as not periodic" in text
+    assert main(["info", str(sequence_file), "--periodic"]) == 0
+    assert "period: 3 (periodic)" in capsys.readouterr().out
+
+
+def test_convert_sequence_round_trips(sequence_file, tmp_path, capsys):
+    out = tmp_path / "run.nc"
+    assert main(["convert", str(sequence_file), str(out), "--periodic", "-q"]) == 0
+    seq = flowseq.open_sequence(out, periodic=True)
+    np.testing.assert_array_equal(seq.times, [0.0, 1.0, 2.0])
+    assert seq.period == 3.0
+    # the virtual closing frame: halfway from t = 2 (U_x = 3) back to t = 3 (frame 0, U_x = 1)
+    assert float(seq.at(2.5)["U_fluid"][0, 0, 0, 0]) == pytest.approx(2.0, rel=1e-14)
+    seq.close()
+
+
+def test_drag_on_a_sequence_needs_a_time(sequence_file, tmp_path, capsys):
+    particles = tmp_path / "p.csv"
+    particles.write_text("x,y,z,vx,vy,vz,radius\n0.5,0.5,0.5,0,0,0,0.001\n")
+    common = [str(sequence_file), str(particles), "--fluid_viscosity", "0", "--fluid_density", "1000", "--model", "const_Cd", "--Cd", "0.5"]
+    assert main(["drag", *common[:2], "-o", str(tmp_path / "f.csv"), *common[2:]]) == 2
+    _one_error_line(capsys, "give the time(s) with --time")
+    assert main(["drag", *common[:2], "-o", str(tmp_path / "f.csv"), *common[2:], "--time", "0.5", "--time", "1.5"]) == 0
+    for k, ux in enumerate([1.5, 2.5]):  # blended linearly between frames
+        got = np.genfromtxt(tmp_path / f"f_{k:04d}.csv", delimiter=",", names=True)
+        assert float(got["fx"]) == pytest.approx(0.5 * 1000 * 0.5 * math.pi * 1e-6 * ux * ux, rel=1e-12)

@@ -105,3 +105,11 @@ def test_grid_attrs_round_trip_exactly():
     g = Grid.from_bounds([0.1, -0.3, 1e-3], [0.7, 0.9, 0.2], 0.013)
     ds = xr.Dataset(attrs=g.to_attrs())
     assert Grid.from_dataset(ds) == g
+
+
+def test_inferred_faces_are_snapped_to_short_decimals():
+    # centres as a text file holds them: 0.01, 0.03, ... 0.15 (spacing 0.02, faces 0 and 0.16)
+    z = np.array([float(f"{0.01 + 0.02 * k:.6f}") for k in range(8)])
+    g = Grid.from_centers([0.5], [0.5], z)
+    assert g.lo[2] == 0.0 and g.hi[2] == 0.16
+    np.testing.assert_array_equal(g.centers()[2], z)

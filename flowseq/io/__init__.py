@@ -47,14 +47,17 @@ def file_kind(path: str | os.PathLike) -> FileKind:
         return "csv"
     try:
         with open(p, "rb") as fh:
-            head = fh.read(8)
-            first_line = head + fh.readline(4096)
+            head = fh.read(4096)
     except OSError:
         return "text"
     if head.startswith(_CDF_MAGIC) or head.startswith(_HDF5_MAGIC):
         return "netcdf"
-    if b"," in first_line:  # a comma-separated export whatever its suffix (Fluent writes .txt, .dat, none)
-        return "csv"
+    # a comma-separated export whatever its suffix (Fluent writes .txt, .dat or none):
+    # the first line that is neither blank nor a '#' comment has commas
+    for line in head.splitlines()[:20]:
+        line = line.strip()
+        if line and not line.startswith(b"#"):
+            return "csv" if b"," in line else "text"
     return "text"
 
 
