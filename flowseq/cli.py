@@ -353,12 +353,7 @@ def _track_configured(args) -> int:
         if args.start_with_fluid:
             vel = drag.fluid_velocity(pos, time=args.t_start)
     output = Path(args.output) if args.output else Path(f"{default_name}_tracks.nc")
-    ds = track(
-        drag,
-        pos,
-        vel,
-        rad,
-        args.particle_density,
+    options = dict(
         t_start=args.t_start,
         t_end=args.t_end,
         dt=args.dt,
@@ -368,10 +363,20 @@ def _track_configured(args) -> int:
         output_every=args.output_every,
         force=args.force,
         progress=not args.quiet,
-        vtk=args.vtk,
         plot=args.plot,
         on_exit=args.on_exit,
     )
+    if args.dask:
+        from .distributed import track_dask
+
+        if args.vtk:
+            raise _UserError("--vtk is not available with --dask; run without --dask to write ParaView files")
+        ds = track_dask(
+            drag, pos, vel, rad, args.particle_density,
+            scheduler=args.dask, n_workers=args.dask_workers, chunk_size=args.dask_chunk, **options,
+        )
+    else:
+        ds = track(drag, pos, vel, rad, args.particle_density, vtk=args.vtk, **options)
     z = ds["z"].values
     print(
         f"tracked {ds.sizes['trajectory']} particles from t = {args.t_start:g} to {args.t_end:g} "
@@ -413,6 +418,14 @@ def _add_track_options(p: argparse.ArgumentParser) -> None:
         default="continue",
         help="particles leaving the drag region go on under gravity, or stop there",
     )
+    g = p.add_argument_group("scaling out")
+    g.add_argument(
+        "--dask",
+        metavar="SCHEDULER",
+        help="track the particles in chunks on a dask.distributed cluster: 'local' or an address (tcp://host:8786)",
+    )
+    g.add_argument("--dask-workers", type=int, metavar="N", help="worker processes of --dask local (default: one per core)")
+    g.add_argument("--dask-chunk", type=int, metavar="N", help="particles per dask task")
     g = p.add_argument_group("outputs")
     g.add_argument("-o", "--output", help="trajectory NetCDF file (default: <input name>_tracks.nc)")
     g.add_argument("--output-every", type=int, default=1, help="record every k-th step (default 1)")

@@ -89,6 +89,9 @@ class Grid:
     def __setattr__(self, name, value):
         raise AttributeError("Grid is immutable")
 
+    def __reduce__(self):
+        return (Grid, (self.lo, self.hi, self.shape))
+
     # -- construction ------------------------------------------------------
     @classmethod
     def from_bounds(cls, lo, hi, binsize, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:

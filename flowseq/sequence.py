@@ -896,12 +896,18 @@ def open_sequence(
         if check_headers:
             store.check_headers()
     try:
-        return FlowSequence(store, periodic=periodic, period=period, extrapolation=extrapolation,
-                            time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
-                            check_periodic=check_periodic, blend=blend)
+        seq = FlowSequence(store, periodic=periodic, period=period, extrapolation=extrapolation,
+                           time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
+                           check_periodic=check_periodic, blend=blend)
     except BaseException:
         store.close()
         raise
+    # how to open it again elsewhere (a dask worker: flowseq.distributed)
+    seq._open_args = ("file", str(p.resolve()), dict(
+        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
+        grid=grid, region=region, binsize=binsize, interpolate=interpolate, regular_mesh=regular_mesh,
+        cache_frames=cache_frames, prefetch=prefetch, window=window, halo=halo, blend=blend))
+    return seq
 
 
 def sequence_from_dataset(
@@ -921,9 +927,13 @@ def sequence_from_dataset(
     Same options as :func:`open_sequence`; a ``period`` attribute of ``ds``
     plays the part of the sequence file's ``period`` line.
     """
-    return FlowSequence(_MemoryStore(ds), periodic=periodic, period=period, extrapolation=extrapolation,
-                        time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
-                        check_periodic=check_periodic, blend=blend)
+    seq = FlowSequence(_MemoryStore(ds), periodic=periodic, period=period, extrapolation=extrapolation,
+                       time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
+                       check_periodic=check_periodic, blend=blend)
+    seq._open_args = ("dataset", ds, dict(
+        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
+        cache_frames=cache_frames, prefetch=prefetch, blend=blend))
+    return seq
 
 
 # ---------------------------------------------------------------------------
