@@ -902,11 +902,6 @@ def open_sequence(
     except BaseException:
         store.close()
         raise
-    # how to open it again elsewhere (a dask worker: flowseq.distributed)
-    seq._open_args = ("file", str(p.resolve()), dict(
-        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
-        grid=grid, region=region, binsize=binsize, interpolate=interpolate, regular_mesh=regular_mesh,
-        cache_frames=cache_frames, prefetch=prefetch, window=window, halo=halo, blend=blend))
     return seq
 
 
@@ -930,9 +925,6 @@ def sequence_from_dataset(
     seq = FlowSequence(_MemoryStore(ds), periodic=periodic, period=period, extrapolation=extrapolation,
                        time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
                        check_periodic=check_periodic, blend=blend)
-    seq._open_args = ("dataset", ds, dict(
-        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
-        cache_frames=cache_frames, prefetch=prefetch, blend=blend))
     return seq
 
 
