@@ -453,6 +453,7 @@ def _gather_block(start, stop, pos, u0, u1, u2, u3, r0, r1, r2, r3, tw, nframes,
     rvel = rpos
     omega = org
     relative = 0.0
+    loaded = -1  # the MRF row whose frame is in the variables above
     for i in range(start, stop):
         x = np.float64(pos[i, 0])
         y = np.float64(pos[i, 1])
@@ -466,7 +467,9 @@ def _gather_block(start, stop, pos, u0, u1, u2, u3, r0, r1, r2, r3, tw, nframes,
                     break
         sx, sy, sz = x, y, z
         if m >= 0:
-            org, rpos, rvel, omega, relative = _mrf_frame(mrf, m)
+            if m != loaded:
+                org, rpos, rvel, omega, relative = _mrf_frame(mrf, m)
+                loaded = m
             qx, qy, qz = _rotate(rpos, x - org[0], y - org[1], z - org[2])
             sx, sy, sz = qx + org[0], qy + org[1], qz + org[2]
         b, ox, oy, oz, fx, fy, fz = _locate(sx, sy, sz, g, nx, ny, nz, interp)

@@ -17,6 +17,7 @@ This module holds
 from __future__ import annotations
 
 import math
+import sys
 import os
 import warnings
 from collections.abc import Sequence
@@ -31,7 +32,7 @@ from .errors import FieldError, FlowseqError, FlowseqWarning, MeshCheckError, Pa
 from .field import DENSITY, VELOCITY, field_grid
 from .grid import Grid
 from .io._atomic import atomic_output
-from .regions import CONE, CYLINDER, Region
+from .regions import Region
 
 __all__ = [
     "SteadySource",
@@ -489,7 +490,9 @@ class DragForce:
         ----------
         positions, velocities : (N, 3) array_like
             Particle positions [length] and velocities [length/time]
-            (float32 or float64).
+            (float32 or float64).  Dask arrays are computed chunk by chunk
+            on their scheduler and give a lazy dask array back
+            (:func:`flowseq.distributed.compute_dask`).
         radii : (N,) array_like
             Particle radii [length], >= 0.
         time : float, optional
@@ -513,6 +516,10 @@ class DragForce:
             ``check_mesh=True`` and a particle in the region is larger than
             the smallest bin.
         """
+        if _has_dask(positions, velocities, radii):
+            from .distributed import compute_dask
+
+            return compute_dask(self, positions, velocities, radii, time=time, out=out)
         pos, vel, rad = _particle_arrays(positions, velocities, radii)
         n = pos.shape[0]
         out = _check_out(out, n)
@@ -609,6 +616,15 @@ def _accepts_keyword(fn, name: str) -> bool:
     return name in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
 
 
+def _has_dask(*arrays) -> bool:
+    """Whether an input is a dask collection (without importing dask when it is not loaded)."""
+    if "dask" not in sys.modules:
+        return False
+    from .distributed import is_dask_collection
+
+    return any(is_dask_collection(a) for a in arrays)
+
+
 def _check_in_grid(what: str, region: Region, grid: Grid) -> None:
     lo, hi = region.bounds
     if not grid.contains_box(lo, hi):
@@ -621,22 +637,29 @@ def _check_in_grid(what: str, region: Region, grid: Grid) -> None:
 
 
 def _mrf_list(mrf, grid: Grid) -> tuple:
-    """``mrf`` as a tuple of MRF objects (``region``, ``angular_velocity``, ``velocity``), checked."""
+    """``mrf`` (None, one MRF or a list/tuple of them) as a tuple of MRF, checked once against ``grid``.
+
+    An object with ``region`` and ``angular_velocity`` (and optionally
+    ``velocity``) attributes is remade as an :class:`~flowseq.mrf.MRF`, so
+    every region passes the one validation of the MRF constructor; the set is
+    then checked against the field (overlaps are an error, a region reaching
+    beyond the grid a warning; see :func:`flowseq.mrf.check_mrfs`).
+    """
+    from .mrf import MRF, check_mrfs
+
     if mrf is None:
         return ()
-    items = list(mrf) if isinstance(mrf, (list, tuple)) else [mrf]
-    for m in items:
-        region = getattr(m, "region", None)
-        w = getattr(m, "angular_velocity", None)
-        if not isinstance(region, Region) or w is None:
-            raise FlowseqError(f"mrf must be a flowseq.MRF or a list of them, got {type(m).__name__}")
-        if region.kernel_code not in (CYLINDER, CONE):
-            raise RegionError(f"an MRF region must be a Cylinder or Cone (its axis is the rotation axis), got {region!r}")
-        if getattr(m, "velocity", "absolute") not in ("absolute", "relative"):
-            raise FlowseqError(f"MRF velocity must be 'absolute' or 'relative', got {m.velocity!r}")
-        if not math.isfinite(float(w)):
-            raise FlowseqError(f"MRF angular_velocity must be finite, got {w!r}")
-        _check_in_grid("MRF region", region, grid)
+    items = []
+    for m in mrf if isinstance(mrf, (list, tuple)) else (mrf,):
+        if not isinstance(m, MRF):
+            if not (hasattr(m, "region") and hasattr(m, "angular_velocity")):
+                raise FlowseqError(
+                    f"mrf must be a flowseq.MRF or a list of them, got {type(m).__name__}; "
+                    f"make one with flowseq.MRF(Cylinder(...) or Cone(...), angular_velocity)"
+                )
+            m = MRF(m.region, m.angular_velocity, getattr(m, "velocity", "absolute"))
+        items.append(m)
+    check_mrfs(items, grid)
     return tuple(items)
 
 

@@ -1,6 +1,10 @@
 """Rotating regions (MRF): a frozen-rotor field that turns with its machine.
 
-Inside an :class:`MRF` region (a :class:`~flowseq.regions.Cylinder` or
+Holds :class:`MRF` (the configuration of one rotating region) and
+:func:`check_mrfs`, the validation of a set of them against a field's grid,
+done once when a :class:`~flowseq.force.DragForce` is built.
+
+Inside an MRF region (a :class:`~flowseq.regions.Cylinder` or
 :class:`~flowseq.regions.Cone`) the stored field is a snapshot of a rotating
 machine at angle 0, rotating rigidly at ``angular_velocity`` about the
 region's axis (positive direction +axis, right-hand rule).  For a particle
@@ -8,13 +12,12 @@ at ``x`` inside the region at time ``t``, with ``o`` a point on the axis and
 ``R(a)`` the rotation by angle ``a`` about it::
 
     x' = R(-w t) (x - o) + o
-    u(x, t) = R(w t) u_field(x')            velocity="absolute"
-    u(x, t) = R(w t) u_field(x') + W x (x - o)   velocity="relative"
+    u(x, t) = R(w t) u_field(x')                  velocity="absolute"
+    u(x, t) = R(w t) u_field(x') + W x (x - o)    velocity="relative"
 
-A density field is a scalar: only its sampling position is mapped.
-
-The fused drag kernel evaluates this per particle from :func:`pack_mrf`; the
-numpy functions here are the readable reference and serve the tests.
+A density field is a scalar: only its sampling position is mapped.  The
+arithmetic is done per particle by the fused kernels, from the rows built by
+:func:`flowseq._kernels.mrf_row` (the one packing of an MRF).
 """
 
 from __future__ import annotations
@@ -29,14 +32,13 @@ import numpy as np
 from .errors import FlowseqWarning, RegionError
 from .regions import Cone, Cylinder, Region
 
-__all__ = ["MRF", "pack_mrf", "as_mrf_list", "MRF_ROW"]
+__all__ = ["MRF", "check_mrfs"]
 
 VelocityFrame = Literal["absolute", "relative"]
 _FRAMES = ("absolute", "relative")
 
-#: length of one packed MRF row: region code, 8 region params, axis,
-#: origin (3), angular velocity, relative flag, spare
-MRF_ROW = 16
+#: at most this many sample points per pair of regions in the overlap test
+_MAX_OVERLAP_POINTS = 2_000_000
 
 
 class MRF:
@@ -45,25 +47,55 @@ class MRF:
     Parameters
     ----------
     region : Cylinder or Cone
-        The rotating region; its axis line is the rotation axis.
+        The rotating region; its axis line (through ``c1, c2``) is the
+        rotation axis.
     angular_velocity : float
         Angular velocity [rad/time] about +axis (right-hand rule); negative
         turns the other way.
     velocity : {"absolute", "relative"}
-        Frame of the stored velocity: ``"absolute"`` (lab frame, as OpenFOAM's
-        MRF writes it) or ``"relative"`` to the rotating frame (Fluent can
-        export either); for ``"relative"`` the frame velocity ``W x (x - o)``
-        is added.
+        Frame of the stored velocity: ``"absolute"`` (lab frame, as
+        OpenFOAM's MRF writes it) or ``"relative"`` to the rotating frame
+        (Fluent can export either); for ``"relative"`` the frame velocity
+        ``W x (x - o)`` is added.
+
+    Raises
+    ------
+    RegionError
+        The region is not a Cylinder or a Cone, ``angular_velocity`` is not a
+        finite number, or ``velocity`` is not one of the two frames.
+
+    Notes
+    -----
+    With ``o`` on the axis, ``W = w e_axis`` and ``R(a)`` the rotation by
+    ``a`` about the axis, a particle at ``x`` inside the region at time ``t``
+    sees
+
+    .. math::
+
+        x' = R(-w t)(x - o) + o, \\qquad
+        u(x, t) = R(w t)\\, u_{field}(x') \\;[+\\; W \\times (x - o)]
+
+    (the bracket for ``velocity="relative"``).  Outside every MRF region the
+    field is used as it is.
+
+    Examples
+    --------
+    >>> import flowseq
+    >>> flowseq.MRF(flowseq.Cylinder("z", 0.5, 0.5, 0.3, 0.0, 1.0), 2.0)
+    MRF(Cylinder('z', 0.5, 0.5, 0.3, 0.0, 1.0), 2.0, velocity='absolute')
     """
 
     def __init__(self, region: Region, angular_velocity: float, velocity: VelocityFrame = "absolute"):
         if not isinstance(region, (Cylinder, Cone)):
             style = type(region).__name__.lower()
-            raise RegionError(f"an MRF region must be a cylinder or a cone, got a {style} ({region!r})")
+            raise RegionError(
+                f"an MRF region must be a Cylinder or Cone (its axis is the rotation axis), "
+                f"got a {style}: {region!r}"
+            )
         try:
             omega = float(angular_velocity)
         except (TypeError, ValueError):
-            raise RegionError(f"MRF angular_velocity must be a number, got {angular_velocity!r}") from None
+            raise RegionError(f"MRF angular_velocity must be a number [rad/time], got {angular_velocity!r}") from None
         if not math.isfinite(omega):
             raise RegionError(f"MRF angular_velocity must be finite, got {angular_velocity!r}")
         if velocity not in _FRAMES:
@@ -72,115 +104,66 @@ class MRF:
         self.angular_velocity = omega
         self.velocity = velocity
 
-    @property
-    def origin(self) -> np.ndarray:
-        return self.region.origin
-
-    @property
-    def axis_index(self) -> int:
-        return self.region.axis_index
-
     def __repr__(self) -> str:
         return f"MRF({self.region!r}, {self.angular_velocity!r}, velocity={self.velocity!r})"
 
-    # -- numpy reference ---------------------------------------------------
-    def rotate(self, vectors: np.ndarray, angle: float | np.ndarray) -> np.ndarray:
-        """Rotate ``(N, 3)`` vectors by ``angle`` about +axis (right-hand rule)."""
-        v = np.asarray(vectors, dtype=np.float64)
-        k = self.axis_index
-        p, q = (k + 1) % 3, (k + 2) % 3
-        c, s = np.cos(angle), np.sin(angle)
-        out = v.copy()
-        out[:, p] = c * v[:, p] - s * v[:, q]
-        out[:, q] = s * v[:, p] + c * v[:, q]
-        return out
 
-    def map_positions(self, points: np.ndarray, time: float) -> np.ndarray:
-        """``x' = R(-w t)(x - o) + o`` for the points inside the region; others unchanged."""
-        x = np.asarray(points, dtype=np.float64)
-        inside = self.region.contains(x)
-        out = x.copy()
-        o = self.origin
-        out[inside] = self.rotate(x[inside] - o, -self.angular_velocity * time) + o
-        return out
-
-    def frame_velocity(self, points: np.ndarray) -> np.ndarray:
-        """``W x (x - o)``, the velocity of the rotating frame at ``points``."""
-        d = np.asarray(points, dtype=np.float64) - self.origin
-        k = self.axis_index
-        p, q = (k + 1) % 3, (k + 2) % 3
-        w = self.angular_velocity
-        out = np.zeros_like(d)
-        out[:, p] = -w * d[:, q]
-        out[:, q] = w * d[:, p]
-        return out
-
-    def lab_velocity(self, points: np.ndarray, sampled: np.ndarray, time: float) -> np.ndarray:
-        """Lab-frame velocity from the field sampled at the mapped positions."""
-        x = np.asarray(points, dtype=np.float64)
-        inside = self.region.contains(x)
-        out = np.array(sampled, dtype=np.float64, copy=True)
-        u = self.rotate(out[inside], self.angular_velocity * time)
-        if self.velocity == "relative":
-            u = u + self.frame_velocity(x[inside])
-        out[inside] = u
-        return out
-
-    # -- kernel packing ----------------------------------------------------
-    def packed(self) -> np.ndarray:
-        row = np.zeros(MRF_ROW)
-        row[0] = self.region.kernel_code
-        row[1:9] = self.region.kernel_params
-        row[9] = self.axis_index
-        row[10:13] = self.origin
-        row[13] = self.angular_velocity
-        row[14] = 1.0 if self.velocity == "relative" else 0.0
-        return row
-
-
-def as_mrf_list(mrf) -> list[MRF]:
-    """``None``, one MRF or a sequence of them, as a list (type-checked)."""
-    if mrf is None:
-        return []
-    items = [mrf] if isinstance(mrf, MRF) else list(mrf) if isinstance(mrf, Sequence) else None
-    if items is None or not all(isinstance(m, MRF) for m in items):
-        raise RegionError(f"mrf must be an MRF, a list of MRF, or None; got {mrf!r}")
-    return items
-
-
-def pack_mrf(mrfs: Sequence[MRF]) -> np.ndarray:
-    """The ``(M, MRF_ROW)`` float64 table the kernels read (``M = 0`` for none)."""
-    if not mrfs:
-        return np.zeros((0, MRF_ROW))
-    return np.ascontiguousarray(np.stack([m.packed() for m in mrfs]))
+def _overlap_point(a: Region, b: Region, grid) -> np.ndarray | None:
+    """A point inside both regions and the grid, sampled at about the grid's cell size; ``None`` if none."""
+    alo, ahi = a.bounds
+    blo, bhi = b.bounds
+    lo = np.maximum(np.maximum(alo, blo), grid.lo)
+    hi = np.minimum(np.minimum(ahi, bhi), grid.hi)
+    if np.any(hi <= lo):  # bounding boxes disjoint or only touching
+        return None
+    n = np.maximum(np.ceil((hi - lo) / grid.spacing).astype(np.int64), 1)
+    while math.prod(n.tolist()) > _MAX_OVERLAP_POINTS:
+        n = np.maximum(n // 2, 1)
+    axes = [lo[k] + (np.arange(n[k]) + 0.5) * (hi[k] - lo[k]) / n[k] for k in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    both = a.contains(pts) & b.contains(pts)
+    return pts[np.argmax(both)] if both.any() else None
 
 
 def check_mrfs(mrfs: Sequence[MRF], grid) -> None:
-    """Validate MRF regions against a field grid.
+    """Validate MRF regions against a field's grid (once, when a DragForce is built).
 
-    Regions must not overlap (tested on the grid's cell centres); a region
-    reaching beyond the grid is allowed but warned about, since particles
-    there see no field.
+    Parameters
+    ----------
+    mrfs : sequence of MRF
+    grid : Grid
+        The field's grid.
+
+    Raises
+    ------
+    RegionError
+        Two regions overlap (tested on points at the grid's cell size within
+        the intersection of their bounding boxes and the grid).
+
+    Warns
+    -----
+    FlowseqWarning
+        Part of a region lies outside the grid: particles there get no field,
+        and particles whose rotated position falls there sample the nearest
+        value on the grid.
     """
-    if not mrfs:
-        return
-    pts = grid.center_points() if grid.ncells <= 2_000_000 else None
-    if pts is not None and len(mrfs) > 1:
-        count = np.zeros(len(pts), dtype=np.int64)
-        for m in mrfs:
-            count += m.region.contains(pts)
-        if np.any(count > 1):
-            at = pts[np.argmax(count > 1)]
-            raise RegionError(
-                f"MRF regions overlap (e.g. at ({at[0]:.6g}, {at[1]:.6g}, {at[2]:.6g})); "
-                "give non-overlapping rotating regions"
-            )
+    for i, a in enumerate(mrfs):
+        for j in range(i + 1, len(mrfs)):
+            at = _overlap_point(a.region, mrfs[j].region, grid)
+            if at is not None:
+                raise RegionError(
+                    f"MRF regions {i} ({a.region!r}) and {j} ({mrfs[j].region!r}) overlap, e.g. at "
+                    f"({at[0]:.6g}, {at[1]:.6g}, {at[2]:.6g}); give non-overlapping rotating regions"
+                )
     for m in mrfs:
         lo, hi = m.region.bounds
         if not grid.contains_box(lo, hi):
             warnings.warn(
-                f"part of the MRF region {m.region!r} lies outside the field's grid "
-                f"(lo {grid.lo.tolist()}, hi {grid.hi.tolist()}); particles there get no field",
+                f"part of the MRF region {m.region!r} lies outside the field's grid (region box "
+                f"({', '.join(f'{v:.6g}' for v in lo)}) .. ({', '.join(f'{v:.6g}' for v in hi)}), grid "
+                f"({', '.join(f'{v:.6g}' for v in grid.lo)}) .. ({', '.join(f'{v:.6g}' for v in grid.hi)})): "
+                f"particles there get no field, and those whose rotated position falls there sample the "
+                f"nearest value on the grid; extend the field to cover the rotating region",
                 FlowseqWarning,
-                stacklevel=3,
+                stacklevel=4,
             )

@@ -499,7 +499,7 @@ def test_mrf_errors(random_field, box):
     with pytest.raises(FlowseqError, match=r"mrf must be a flowseq.MRF or a list of them, got str"):
         DragForce(random_field, SchillerNaumann(NU, RHO), region=box, mrf="fan")
     big = Cylinder("z", 0.0, 0.0, 1.5, 0.0, 1.0)
-    with pytest.raises(RegionError, match=r"the MRF region Cylinder\('z', 0\.0, 0\.0, 1\.5, 0\.0, 1\.0\) reaches beyond"):
+    with pytest.warns(FlowseqWarning, match=r"part of the MRF region Cylinder\('z', 0\.0, 0\.0, 1\.5, 0\.0, 1\.0\) lies outside the field's grid"):
         DragForce(random_field, SchillerNaumann(NU, RHO), region=box, mrf=SimpleNamespace(region=big, angular_velocity=1.0))
 
 
