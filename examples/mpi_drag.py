@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -244,6 +245,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
     except FlowseqError as exc:
         print(f"mpi_drag.py (rank {comm.Get_rank()}): error: {exc}", file=sys.stderr, flush=True)
+        # give mpiexec a moment to forward the message: Abort kills every rank at once,
+        # and output still in flight can be lost with them
+        time.sleep(1.0)
         comm.Abort(1)
     return 0
 

@@ -177,6 +177,11 @@ def _open_field(path: str, args, *, progress: bool = False):
     interpolate = getattr(args, "interpolate", False) or scattered
     text_like = file_kind(path) in ("text", "csv")
     if _is_sequence(path):
+        if getattr(args, "rho", None) or getattr(args, "columns", None):
+            raise _UserError(
+                f"{path} is a sequence: --rho and --columns apply to one field file; "
+                "name density files on the sequence lines ('<time> <U-file> <rho-file>')"
+            )
         if text_like and not grid_kw:
             grid_kw = {"grid": "infer"}
         return open_sequence(
@@ -211,7 +216,11 @@ def _cmd_convert(args) -> int:
         raise _UserError(f"{out} exists; pass --force to overwrite it")
     dtype = "float32" if args.float32 else None
     if _is_sequence(args.input):
+        from .io import HDF5_SUFFIXES, NETCDF_SUFFIXES
         from .sequence import convert_sequence
+
+        if out.suffix.lower() not in NETCDF_SUFFIXES + HDF5_SUFFIXES:
+            raise _UserError(f"{args.input} is a sequence: it converts to one .nc or .h5 file with a time dimension, not {out.name}")
 
         seq = _open_field(args.input, args)
         convert_sequence(seq, out, force=args.force, dtype=dtype, progress=not args.quiet)
@@ -309,6 +318,12 @@ def _cmd_track(args) -> int:
     from .track import run_sample
 
     if args.field is None and args.script is None:
+        changed = _changed_options(args, ignore=("quiet", "force"))
+        if changed:
+            raise _UserError(
+                f"give a FIELD_OR_SEQUENCE or --script for {', '.join(changed)}; "
+                "'flowseq track' with no arguments runs the bundled sample"
+            )
         summary = run_sample(".", progress=not args.quiet)
         print(summary["text"])
         return 0
@@ -317,8 +332,31 @@ def _cmd_track(args) -> int:
     return _track_configured(args)
 
 
+_MODEL_OPTIONS = (
+    "model", "cd", "fluid_viscosity", "fluid_density", "sphericity", "drag_region", "attenuate",
+    "interpolate_run", "use_density_field", "check_mesh", "region", "binsize", "interpolate", "scattered", "rho",
+    "columns", "periodic", "period", "extrapolation", "time_interpolation",
+)
+
+
+def _changed_options(args, *, ignore=(), only=None) -> list[str]:
+    """The ``--options`` of ``args`` that differ from the defaults of its command."""
+    defaults = vars(build_parser().parse_args([args.command]))
+    names = [k for k in vars(args) if k not in ("func", "command", "field", *ignore)]
+    if only is not None:
+        names = [k for k in names if k in only]
+    return ["--" + k.replace("_", "-") for k in names if getattr(args, k) != defaults.get(k)]
+
+
 def _script_drag(args):
     from .script import from_script
+
+    ignored = _changed_options(args, only=_MODEL_OPTIONS)
+    if ignored:
+        raise _UserError(
+            f"the drag comes from {args.script}; {', '.join(ignored)} would be ignored: "
+            "set them in the script's fix line instead"
+        )
 
     fixes = from_script(Path(args.script))
     if args.fix is None:

@@ -157,6 +157,11 @@ def _storage_array(ds: xr.Dataset, name: str, grid: Grid) -> np.ndarray:
             f"variable {name!r} has {int((~finite).sum())} non-finite values, the first {float(arr[tuple(bad)])!r} "
             f"in cell {cell} (centre {', '.join(f'{c:.6g}' for c in centre)}); fill them before sampling"
         )
+    if name == DENSITY and arr.size and float(arr.min()) < 0:
+        cell = tuple(int(v) for v in np.unravel_index(int(np.argmin(arr)), arr.shape)[:3])
+        raise FieldError(
+            f"variable {name!r} is negative ({float(arr.min()):g}) in cell {cell}; a fluid density must be >= 0"
+        )
     return arr
 
 
@@ -808,5 +813,8 @@ def write_forces(path: str | os.PathLike, positions, forces, *, force: bool = Fa
             if time is not None:
                 ds = ds.assign_coords(time=float(time))
             ds.attrs["title"] = "drag forces on particles (flowseq)"
-            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+            from .io.netcdf_ import NETCDF_LOCK
+
+            with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
+                ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
     return p

@@ -9,6 +9,7 @@ order of an array shaped ``(nx, ny, nz)``.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 
 import numpy as np
@@ -72,10 +73,10 @@ class Grid:
         lo = _vec3("lo", lo)
         hi = _vec3("hi", hi)
         try:
-            shp = tuple(int(n) for n in shape)
-        except (TypeError, ValueError):
-            raise GridError(f"shape must be 3 whole numbers, got {shape!r}") from None
-        if len(shp) != 3 or any(n < 1 for n in shp) or any(n != s for n, s in zip(shp, shape)):
+            shp = tuple(operator.index(n) for n in shape)
+        except TypeError:
+            raise GridError(f"shape must be 3 whole numbers >= 1, got {shape!r}") from None
+        if len(shp) != 3 or any(n < 1 for n in shp):
             raise GridError(f"shape must be 3 whole numbers >= 1, got {shape!r}")
         for k, ax in enumerate("xyz"):
             if not hi[k] > lo[k]:

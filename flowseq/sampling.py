@@ -116,7 +116,10 @@ class Sampler:
         else:
             if time is None:
                 raise FlowseqError("a FlowSequence needs a time: pass time=... to sample()")
-            t = float(time)
+            try:
+                t = float(time)
+            except (TypeError, ValueError):
+                raise FlowseqError(f"time must be a number, got {time!r}") from None
             if not math.isfinite(t):
                 raise FlowseqError(f"time must be finite, got {time!r}")
             if self._pass_npoints:

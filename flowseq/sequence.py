@@ -116,6 +116,23 @@ def _ds_variables(ds: xr.Dataset) -> dict[str, tuple[int, np.dtype, str | None]]
     return out
 
 
+def _check_frame_values(arrays: Mapping[str, np.ndarray], where: str) -> None:
+    """Every value finite and the density never negative: a frame is checked once, when it is loaded."""
+    for name, arr in arrays.items():
+        with np.errstate(all="ignore"):
+            total = arr.sum()
+        if not np.isfinite(total):
+            bad = np.argwhere(~np.isfinite(arr))
+            if bad.size:
+                cell = tuple(int(v) for v in bad[0][:3])
+                raise SequenceError(f"{where}: {name} has a non-finite value in cell {cell}; fill it in the frame file")
+        if name == DENSITY and arr.size and float(arr.min()) < 0:
+            cell = tuple(int(v) for v in np.unravel_index(int(np.argmin(arr)), arr.shape)[:3])
+            raise SequenceError(
+                f"{where}: {DENSITY} is negative ({float(arr.min()):g}) in cell {cell}; a density must be >= 0"
+            )
+
+
 class _MemoryStore(_Store):
     """Frames of an in-memory dataset with a ``time`` dimension."""
 
@@ -278,8 +295,13 @@ class _ListStore(_Store):
                     self._first = arrays
         return self._grid
 
+    def _entry_is_binary(self, i: int) -> bool:
+        from .io import file_kind
+
+        return file_kind(self.index.entries[i].u_path) in ("netcdf", "hdf5")
+
     def _read(self, i: int) -> tuple[Grid, dict]:
-        if self._binary:
+        if self._entry_is_binary(i):
             with _binary_io():
                 return self._read_entry(i)
         return self._read_entry(i)
@@ -288,7 +310,7 @@ class _ListStore(_Store):
         from .io import read_field
 
         e = self.index.entries[i]
-        if self._binary:
+        if self._entry_is_binary(i):
             from .io import file_kind
             from .io._frames import open_frames
 
@@ -324,7 +346,9 @@ class _ListStore(_Store):
                     g = Grid.from_dataset(ds)
                     arrays = {n: ds[n].values for n in _ds_variables(ds)}
         else:
-            ds = read_field(e.u_path, grid=self._text_grid, interpolate=self._interpolate, rho_file=e.rho_path,
+            # a text frame among binary ones goes onto the grid of frame 0 unless a grid was given
+            text_grid = self._text_grid if self._text_grid is not None else (self._grid if self._binary else None)
+            ds = read_field(e.u_path, grid=text_grid, interpolate=self._interpolate, rho_file=e.rho_path,
                             regular_mesh=self._regular_mesh, window=self._window, halo=self._halo)
             g = Grid.from_dataset(ds)
             arrays = {n: ds[n].values for n in _ds_variables(ds)}
@@ -512,7 +536,9 @@ class FlowSequence:
         return f"<FlowSequence {self.source}: {self._axis.describe()}, {self.time_interpolation}>"
 
     def _load(self, i: int) -> dict[str, np.ndarray]:
-        return self._store.load(i)
+        arrays = self._store.load(i)
+        _check_frame_values(arrays, f"{self.source}: frame {i} (t={self.times[i]:g})")
+        return arrays
 
     # -- frames ----------------------------------------------------------------
     def _check_index(self, i) -> int:

@@ -193,3 +193,43 @@ def test_drag_on_a_sequence_needs_a_time(sequence_file, tmp_path, capsys):
     for k, ux in enumerate([1.5, 2.5]):  # blended linearly between frames
         got = np.genfromtxt(tmp_path / f"f_{k:04d}.csv", delimiter=",", names=True)
         assert float(got["fx"]) == pytest.approx(0.5 * 1000 * 0.5 * math.pi * 1e-6 * ux * ux, rel=1e-12)
+
+
+def test_convert_sequence_refuses_a_text_output(sequence_file, tmp_path, capsys):
+    assert main(["convert", str(sequence_file), str(tmp_path / "run.txt"), "-q"]) == 2
+    _one_error_line(capsys, "converts to one .nc or .h5 file")
+    assert not (tmp_path / "run.txt").exists()
+    assert main(["info", str(sequence_file), "--rho", "r.txt"]) == 2
+    _one_error_line(capsys, "--rho and --columns apply to one field file")
+
+
+def test_track_options_without_a_field_are_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["track", "--t-end", "0.1", "-n", "3"]) == 2
+    _one_error_line(capsys, "give a FIELD_OR_SEQUENCE or --script for --count, --t-end")
+    assert list(tmp_path.iterdir()) == []  # the sample did not run
+
+
+def test_track_script_errors(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    grid = flowseq.Grid.from_region(flowseq.Block(0, 1, 0, 1, 0, 1), 0.5)
+    flowseq.write_field(flowseq.make_field(grid, {"U_fluid": np.zeros(grid.shape + (3,))}), tmp_path / "u.nc")
+    script = tmp_path / "two.in"
+    script.write_text(
+        "region box block 0 1 0 1 0 1\n"
+        "fix a all dragforce/field Schiller_Naumann fluid_viscosity 1e-6 fluid_density 1000 region box binsize 0.5 file u.nc\n"
+        "fix b all dragforce/field const_Cd Cd 0.5 fluid_viscosity 1e-6 fluid_density 1000 region box binsize 0.5 file u.nc\n"
+    )
+    base = ["track", "--script", str(script), "--t-end", "0.01", "--dt", "0.01", "-n", "2", "-q"]
+    assert main(base) == 2
+    _one_error_line(capsys, "defines several drag fixes (a, b); choose one with --fix")
+    assert main([*base, "--fix", "c"]) == 2
+    _one_error_line(capsys, "has no drag fix 'c'; it has a, b")
+    assert main([*base, "--fix", "a", "--attenuate", "2"]) == 2
+    _one_error_line(capsys, "--attenuate would be ignored: set them in the script's fix line")
+    assert main([*base, "--fix", "a", "--dask", "local", "--vtk", "v"]) == 2
+    _one_error_line(capsys, "--vtk is not available with --dask")
+    assert main(["track", str(tmp_path / "u.nc"), "--script", str(script), "--t-end", "1", "--dt", "1"]) == 2
+    _one_error_line(capsys, "give a FIELD_OR_SEQUENCE or --script, not both")
+    assert main([*base, "--fix", "b", "-o", "b.nc"]) == 0
+    assert (tmp_path / "b.nc").exists()

@@ -639,3 +639,12 @@ def test_write_forces_roundtrip(tmp_path, rng):
         write_forces(tmp_path / "f.txt", pos, f)
     with pytest.raises(FlowseqError, match=r"positions and forces must both have shape \(N, 3\), got \(20, 3\) and \(19, 3\)"):
         write_forces(tmp_path / "g.csv", pos, f[:19])
+
+
+def test_a_negative_density_field_is_an_error():
+    grid = Grid((0, 0, 0), (1, 1, 1), (2, 2, 2))
+    rho = np.full(grid.shape, 1000.0)
+    rho[0, 1, 1] = -1.0
+    field = make_field(grid, {"U_fluid": np.zeros(grid.shape + (3,)), "rho_fluid": rho})
+    with pytest.raises(FieldError, match=r"'rho_fluid' is negative \(-1\) in cell \(0, 1, 1\)"):
+        DragForce(field, SchillerNaumann(1e-6), region=Block(0, 1, 0, 1, 0, 1), use_density_field=True)

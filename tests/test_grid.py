@@ -113,3 +113,8 @@ def test_inferred_faces_are_snapped_to_short_decimals():
     g = Grid.from_centers([0.5], [0.5], z)
     assert g.lo[2] == 0.0 and g.hi[2] == 0.16
     np.testing.assert_array_equal(g.centers()[2], z)
+
+
+def test_shape_must_be_integers():
+    with pytest.raises(GridError, match="shape must be 3 whole numbers >= 1"):
+        Grid([0, 0, 0], [1, 1, 1], (2.0, 2, 2))

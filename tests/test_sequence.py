@@ -629,3 +629,43 @@ def test_check_headers_reports_a_bad_frame_at_opening(tmp_path):
     q = write_sequence(tmp_path, [0.0, 1.0], fmt="txt", rhofun=None, name="t.txt")
     with open_sequence(q, grid=GRID, check_headers=True) as seq:
         assert seq.stats.loads == 0
+
+
+# -- frame values and mixed frame formats -------------------------------------------
+def _uniform_frames(grid, values):
+    return [np.full(grid.shape + (3,), float(v)) for v in values]
+
+
+def test_text_and_netcdf_frames_mix_in_either_order(tmp_path):
+    grid = Grid((0, 0, 0), (1, 1, 1), (2, 2, 2))
+    for first, second in (("nc", "txt"), ("txt", "nc")):
+        folder = tmp_path / f"{first}_{second}"
+        folder.mkdir()
+        for k, (ext, u) in enumerate(zip((first, second), _uniform_frames(grid, (1.0, 3.0)))):
+            flowseq.write_field(make_field(grid, {"U_fluid": u}), folder / f"f{k}.{ext}")
+        (folder / "run.seq").write_text(f"0 f0.{first}\n1 f1.{second}\n")
+        with open_sequence(folder / "run.seq", grid=grid if first == "txt" else None) as seq:
+            # halfway: the mean of 1 and 3, whatever format each frame has
+            assert float(seq.at(0.5)["U_fluid"][1, 1, 1, 0]) == 2.0
+
+
+def test_a_negative_density_frame_is_an_error(tmp_path):
+    grid = Grid((0, 0, 0), (1, 1, 1), (2, 2, 2))
+    rho = np.ones(grid.shape)
+    rho[1, 0, 1] = -5.0
+    ds = make_field(grid, {"U_fluid": np.zeros((2,) + grid.shape + (3,)), "rho_fluid": np.stack([np.ones(grid.shape), rho])},
+                    time=[0.0, 1.0])
+    seq = sequence_from_dataset(ds)
+    with pytest.raises(SequenceError, match=r"frame 1 \(t=1\): rho_fluid is negative \(-5\) in cell \(1, 0, 1\)"):
+        seq.at(0.5)
+    seq.close()
+
+
+def test_a_nan_in_an_in_memory_sequence_is_an_error():
+    grid = Grid((0, 0, 0), (1, 1, 1), (2, 2, 2))
+    u = np.zeros((2,) + grid.shape + (3,))
+    u[0, 0, 1, 0, 2] = np.nan
+    seq = sequence_from_dataset(make_field(grid, {"U_fluid": u}, time=[0.0, 1.0]))
+    with pytest.raises(SequenceError, match=r"frame 0 \(t=0\): U_fluid has a non-finite value in cell \(0, 1, 0\)"):
+        seq.frame(0)
+    seq.close()

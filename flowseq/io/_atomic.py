@@ -8,7 +8,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import OutputExistsError
+from ..errors import FlowseqError, OutputExistsError
 
 __all__ = ["atomic_output", "check_writable"]
 
@@ -21,7 +21,7 @@ def check_writable(path: str | os.PathLike, force: bool) -> Path:
     if path.is_dir():
         raise OutputExistsError(f"{path} is a folder, not a file")
     if not path.parent.exists():
-        raise OutputExistsError(f"cannot write {path}: folder {path.parent} does not exist")
+        raise FlowseqError(f"cannot write {path}: folder {path.parent} does not exist; create it first")
     return path
 
 

@@ -1048,7 +1048,10 @@ def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> 
 
 def open_frame_writer(path, grid: Grid, variables: Mapping[str, int], **kwargs) -> FrameWriter:
     """A :class:`FrameWriter` for ``path`` by its suffix: ``.h5``/``.hdf5`` HDF5, else NetCDF."""
-    from . import HDF5_SUFFIXES, hdf5_, netcdf_
+    from . import HDF5_SUFFIXES, NETCDF_SUFFIXES, hdf5_, netcdf_
 
-    cls = hdf5_.FrameWriter if Path(path).suffix.lower() in HDF5_SUFFIXES else netcdf_.FrameWriter
+    suffix = Path(path).suffix.lower()
+    if suffix not in HDF5_SUFFIXES + NETCDF_SUFFIXES:
+        raise FlowseqError(f"cannot write frames to {path}: the file name must end in .nc or .h5")
+    cls = hdf5_.FrameWriter if suffix in HDF5_SUFFIXES else netcdf_.FrameWriter
     return cls(path, grid, variables, **kwargs)
