@@ -552,16 +552,7 @@ def _shifted(exc: FlowseqError, start: int) -> FlowseqError:
 # compute_dask
 
 
-def _check_time(time) -> float | None:
-    if time is None:
-        return None
-    try:
-        t = float(time)
-    except (TypeError, ValueError):
-        raise FlowseqError(f"time must be a number, got {time!r}") from None
-    if not math.isfinite(t):
-        raise FlowseqError(f"time must be finite, got {time!r}")
-    return t
+from .time_interp import as_time as _check_time  # noqa: E402
 
 
 def _particle_input(name: str, value, ndim: int):

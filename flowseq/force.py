@@ -30,6 +30,7 @@ from . import _kernels as _k
 from .drag import DragLaw, law_from_options
 from .errors import FieldError, FlowseqError, FlowseqWarning, MeshCheckError, ParticleInputError, RegionError
 from .field import DENSITY, VELOCITY, field_grid
+from .time_interp import as_time
 from .grid import Grid
 from .io._atomic import atomic_output
 from .regions import Region
@@ -478,15 +479,7 @@ class DragForce:
 
     @staticmethod
     def _check_time(time):
-        if time is None:
-            return None
-        try:
-            t = float(time)
-        except (TypeError, ValueError):
-            raise FlowseqError(f"time must be a number, got {time!r}") from None
-        if not math.isfinite(t):
-            raise FlowseqError(f"time must be finite, got {time!r}")
-        return t
+        return as_time(time)
 
     def compute(self, positions, velocities, radii, time=None, out=None) -> np.ndarray:
         """Drag force on each particle.

@@ -20,13 +20,13 @@ The kernels are in :mod:`flowseq._kernels`; the drag computation
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from . import _kernels as _k
 from .errors import FieldError, FlowseqError, ParticleInputError
 from .force import _accepts_keyword, as_source
+from .time_interp import as_time
 
 __all__ = ["sample", "Sampler"]
 
@@ -116,12 +116,7 @@ class Sampler:
         else:
             if time is None:
                 raise FlowseqError("a FlowSequence needs a time: pass time=... to sample()")
-            try:
-                t = float(time)
-            except (TypeError, ValueError):
-                raise FlowseqError(f"time must be a number, got {time!r}") from None
-            if not math.isfinite(t):
-                raise FlowseqError(f"time must be finite, got {time!r}")
+            t = as_time(time)
             if self._pass_npoints:
                 frames = self.source.frames_at(t, [self.name], npoints=pts.shape[0])
             else:

@@ -522,3 +522,16 @@ def blend_arrays(terms: Sequence[tuple[float, np.ndarray]]) -> np.ndarray:
     kernel = _blend_flat_parallel if out.size >= BLEND_PARALLEL_MIN else _blend_flat_serial
     kernel(out, arrays[0], arrays[1], arrays[2], arrays[3], w, k)
     return out.reshape(shape)
+
+
+def as_time(time) -> float | None:
+    """``time`` as a finite float (``None`` stays ``None``); a :class:`FlowseqError` otherwise."""
+    if time is None:
+        return None
+    try:
+        t = float(time)
+    except (TypeError, ValueError):
+        raise FlowseqError(f"time must be a number, got {time!r}") from None
+    if not math.isfinite(t):
+        raise FlowseqError(f"time must be finite, got {time!r}")
+    return t
