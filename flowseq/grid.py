@@ -27,6 +27,9 @@ _FIT_EPS = 1e-9
 #: relative tolerance when recognising evenly spaced centres
 _UNIFORM_RTOL = 1e-6
 
+#: tolerance (relative to the spacing) between coordinates and the centres of a dataset's grid attributes
+_COORD_RTOL = 1e-6
+
 
 def _vec3(name: str, value) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
@@ -154,12 +157,24 @@ class Grid:
                 grid = cls(attrs["grid_lo"], attrs["grid_hi"], np.asarray(attrs["grid_shape"]).tolist())
             except GridError as exc:
                 raise FieldError(f"dataset has invalid grid attributes: {exc}") from None
+            centres, h = grid.centers(), grid.spacing
             for k, ax in enumerate("xyz"):
                 if ax in ds.coords and ds.sizes.get(ax) != grid.shape[k]:
                     raise FieldError(
                         f"dataset attribute grid_shape says {grid.shape[k]} cells along {ax} "
                         f"but the {ax} coordinate has {ds.sizes.get(ax)}"
                     )
+                if ax in ds.coords:
+                    c = np.asarray(ds[ax].values, dtype=np.float64)
+                    off = np.abs(c - centres[k])
+                    if np.any(off > _COORD_RTOL * h[k]):
+                        j = int(np.argmax(off))
+                        raise FieldError(
+                            f"coordinate {ax}[{j}] = {c[j]:.9g} but the dataset's grid attributes "
+                            f"(grid_lo/grid_hi/grid_shape) put that cell centre at {centres[k][j]:.9g}; "
+                            "after moving or slicing the coordinates drop the grid_* attributes "
+                            "(ds.attrs.pop(...)) so the grid is inferred from them"
+                        )
             return grid
         missing = [ax for ax in "xyz" if ax not in ds.coords]
         if missing:

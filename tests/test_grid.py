@@ -118,3 +118,11 @@ def test_inferred_faces_are_snapped_to_short_decimals():
 def test_shape_must_be_integers():
     with pytest.raises(GridError, match="shape must be 3 whole numbers >= 1"):
         Grid([0, 0, 0], [1, 1, 1], (2.0, 2, 2))
+
+
+def test_coordinates_that_disagree_with_grid_attributes_are_an_error():
+    g = Grid([0, 0, 0], [1, 1, 1], (4, 2, 2))
+    x, y, z = g.centers()
+    ds = xr.Dataset(coords={"x": x + 10, "y": y, "z": z}, attrs=g.to_attrs())
+    with pytest.raises(FieldError, match=r"coordinate x\[0\] = 10.125 but the dataset's grid attributes .* at 0.125"):
+        Grid.from_dataset(ds)

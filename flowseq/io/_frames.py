@@ -947,17 +947,7 @@ def write_dataset(writer_cls, ds: xr.Dataset, path, *, force: bool = False, dtyp
 
     if not isinstance(ds, xr.Dataset):
         raise FieldError(f"write needs an xarray.Dataset, got {type(ds).__name__}")
-    grid = field_grid(ds)
-    centres = grid.centers()
-    h = grid.spacing
-    for k, ax in enumerate(SPATIAL_DIMS):
-        if ax in ds.coords:
-            c = np.asarray(ds[ax].values, dtype=np.float64)
-            if c.shape != centres[k].shape or not np.all(np.abs(c - centres[k]) <= _COORD_RTOL * h[k]):
-                raise FieldError(
-                    f"coordinate {ax} does not match the grid attributes (grid_lo/grid_hi/grid_shape) of the "
-                    "dataset; fix or drop the grid_* attributes"
-                )
+    grid = field_grid(ds)  # checks the coordinates against the grid attributes
     names = []
     for name, var in ds.data_vars.items():
         dims = set(var.dims)
