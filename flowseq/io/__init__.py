@@ -31,8 +31,9 @@ NETCDF_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf")
 HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf", ".he5")
 CSV_SUFFIXES = (".csv",)
 
-_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-_CDF_MAGIC = b"CDF"
+#: first bytes of an HDF5 (so netCDF-4) file and of a classic NetCDF file
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+CDF_MAGIC = b"CDF"
 
 
 def file_kind(path: str | os.PathLike) -> FileKind:
@@ -50,7 +51,7 @@ def file_kind(path: str | os.PathLike) -> FileKind:
             head = fh.read(4096)
     except OSError:
         return "text"
-    if head.startswith(_CDF_MAGIC) or head.startswith(_HDF5_MAGIC):
+    if head.startswith(CDF_MAGIC) or head.startswith(HDF5_MAGIC):
         return "netcdf"
     # a comma-separated export whatever its suffix (Fluent writes .txt, .dat or none):
     # the first line that is neither blank nor a '#' comment has commas

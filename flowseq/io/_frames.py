@@ -40,6 +40,8 @@ from ..errors import FieldError, FieldFileError, FlowseqError, FlowseqWarning, G
 from ..field import COMPONENTS, LONG_NAMES, SPATIAL_DIMS, make_field
 from ..grid import Grid
 from ._atomic import atomic_output, check_writable
+from . import CDF_MAGIC as _CDF_MAGIC
+from . import HDF5_MAGIC as _HDF5_MAGIC
 
 __all__ = [
     "VariableInfo",
@@ -62,8 +64,6 @@ STORAGE_DTYPES = ("float32", "float64")
 #: relative tolerance (of the spacing) between stored coordinates and the grid's centres
 _COORD_RTOL = 1e-6
 
-_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-_CDF_MAGIC = b"CDF"
 
 
 class VariableInfo(NamedTuple):

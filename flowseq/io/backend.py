@@ -24,11 +24,11 @@ from pathlib import Path
 from xarray.backends import BackendEntrypoint
 
 from ..errors import FieldFileError, FlowseqError
+from . import CDF_MAGIC as _CDF_MAGIC
+from . import HDF5_MAGIC as _HDF5_MAGIC
 
 __all__ = ["FlowseqBackendEntrypoint"]
 
-_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-_CDF_MAGIC = b"CDF"
 
 #: suffixes of sequence index files
 SEQUENCE_SUFFIXES = (".seq",)
