@@ -126,3 +126,24 @@ def test_coordinates_that_disagree_with_grid_attributes_are_an_error():
     ds = xr.Dataset(coords={"x": x + 10, "y": y, "z": z}, attrs=g.to_attrs())
     with pytest.raises(FieldError, match=r"coordinate x\[0\] = 10.125 but the dataset's grid attributes .* at 0.125"):
         Grid.from_dataset(ds)
+
+
+def test_reader_binning_agrees_with_grid_bin_indices(rng):
+    # the text reader's numba bin rule and Grid.bin_indices must agree bit for bit,
+    # on the faces between bins, the lo and hi faces, and just outside
+    from flowseq.io._binning import _cell_of
+
+    g = Grid.from_bounds([0.1, -0.3, 1e-3], [0.7, 0.9, 0.2], 0.013)
+    faces = [g.lo[a] + np.arange(n + 1) * g.spacing[a] for a, n in enumerate(g.shape)]
+    pts = []
+    for a in range(3):
+        f = faces[a]
+        for v in np.concatenate([f, np.nextafter(f, -np.inf), np.nextafter(f, np.inf)]):
+            p = g.lo + rng.random(3) * (g.hi - g.lo)
+            p[a] = v
+            pts.append(p)
+    pts = np.array(pts + list(g.lo + rng.random((500, 3)) * (g.hi - g.lo) * 1.1 - 0.05 * (g.hi - g.lo)))
+    expected = g.flat_indices(pts)
+    got = np.array([_cell_of(pts, r, g.lo, g.hi, g.spacing, *g.shape) for r in range(len(pts))])
+    np.testing.assert_array_equal(got, expected)
+    assert (expected == -1).any() and (expected >= 0).any()
