@@ -233,3 +233,18 @@ def test_track_script_errors(tmp_path, capsys, monkeypatch):
     _one_error_line(capsys, "give a FIELD_OR_SEQUENCE or --script, not both")
     assert main([*base, "--fix", "b", "-o", "b.nc"]) == 0
     assert (tmp_path / "b.nc").exists()
+
+
+def test_python_dash_m_flowseq(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "c.txt"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flowseq", "coords", "--region", *REGION, "--binsize", "1", "-o", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert len(out.read_text().splitlines()) == 5
+    bad = subprocess.run([sys.executable, "-m", "flowseq", "coords"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1
