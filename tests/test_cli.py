@@ -37,7 +37,7 @@ def test_coords_reproduces_reference_example(tmp_path, capsys):
     out = tmp_path / "coords.txt"
     assert main(["coords", "--region", *REGION, "--binsize", "1", "-o", str(out)]) == 0
     rows = np.loadtxt(out, skiprows=1)
-    assert open(out).readline().split() == ["x", "y", "z"]
+    assert out.read_text().splitlines()[0].split() == ["x", "y", "z"]
     np.testing.assert_array_equal(rows, [[-0.5, -0.5, 0.5], [-0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.5, 0.5, 0.5]])
     assert "4 bin centres" in capsys.readouterr().out
     # exists: refused in one line, then --force overwrites
