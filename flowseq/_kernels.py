@@ -543,8 +543,12 @@ def _gather_block(start, stop, pos, u0, u1, u2, u3, r0, r1, r2, r3, tw, nframes,
 
 @njit(**_JIT)
 def _drag_block(start, stop, pos, vel, rad, u0, u1, u2, u3, r0, r1, r2, r3, tw, nframes, geom, shape, rcode, rprm, lcode,
-                lprm, phys, interp, use_rho, check_mesh, mrf, out):
-    """Forces on particles ``start..stop-1`` into ``out``; returns ``(n_nonfinite, n_negative, n_too_big)``."""
+                lprm, phys, interp, use_rho, check_mesh, mrf, out, fluid, want_fluid):
+    """Forces on particles ``start..stop-1`` into ``out``; returns ``(n_nonfinite, n_negative, n_too_big)``.
+
+    With ``want_fluid`` the fluid velocity the drag used goes into ``fluid``
+    (zero outside the region, as ``fluid_velocity`` gives it).
+    """
     rho_b = np.empty(stop - start if use_rho else 1)
     _gather_block(start, stop, pos, u0, u1, u2, u3, r0, r1, r2, r3, tw, nframes, geom, shape, interp, use_rho, mrf, out,
                   rho_b, start)
@@ -566,6 +570,10 @@ def _drag_block(start, stop, pos, vel, rad, u0, u1, u2, u3, r0, r1, r2, r3, tw, 
         wx = 0.0
         wy = 0.0
         wz = 0.0
+        if want_fluid:
+            fluid[i, 0] = 0.0
+            fluid[i, 1] = 0.0
+            fluid[i, 2] = 0.0
         if not (
             math.isfinite(x)
             and math.isfinite(y)
@@ -582,6 +590,10 @@ def _drag_block(start, stop, pos, vel, rad, u0, u1, u2, u3, r0, r1, r2, r3, tw, 
             if check_mesh and 2.0 * r > hmin:
                 nmesh += 1
             rho = rho_b[i - start] if use_rho else rho_c
+            if want_fluid:
+                fluid[i, 0] = out[i, 0]
+                fluid[i, 1] = out[i, 1]
+                fluid[i, 2] = out[i, 2]
             wx = out[i, 0] - vx
             wy = out[i, 1] - vy
             wz = out[i, 2] - vz
@@ -594,7 +606,7 @@ def _drag_block(start, stop, pos, vel, rad, u0, u1, u2, u3, r0, r1, r2, r3, tw, 
 
 @njit(parallel=True, **_JIT)
 def drag_parallel(pos, vel, rad, ufr, rfr, tw, nframes, geom, shape, rcode, rprm, lcode, lprm, phys, interp, use_rho,
-                  check_mesh, mrf, out):
+                  check_mesh, mrf, out, fluid, want_fluid):
     """Fused drag over all particles (threads).  Returns ``(n_nonfinite, n_negative_radius, n_too_big)``."""
     u0, u1, u2, u3 = ufr
     r0, r1, r2, r3 = rfr
@@ -605,7 +617,7 @@ def drag_parallel(pos, vel, rad, ufr, rfr, tw, nframes, geom, shape, rcode, rprm
     for blk in prange((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
         c1, c2, c3 = _drag_block(blk * BLOCK_SIZE, min(n, (blk + 1) * BLOCK_SIZE), pos, vel, rad, u0, u1, u2, u3, r0, r1,
                                  r2, r3, tw, nframes, geom, shape, rcode, rprm, lcode, lprm, phys, interp, use_rho,
-                                 check_mesh, mrf, out)
+                                 check_mesh, mrf, out, fluid, want_fluid)
         nbad += c1
         nneg += c2
         nmesh += c3
@@ -614,7 +626,7 @@ def drag_parallel(pos, vel, rad, ufr, rfr, tw, nframes, geom, shape, rcode, rprm
 
 @njit(**_JIT)
 def drag_serial(pos, vel, rad, ufr, rfr, tw, nframes, geom, shape, rcode, rprm, lcode, lprm, phys, interp, use_rho,
-                check_mesh, mrf, out):
+                check_mesh, mrf, out, fluid, want_fluid):
     """Serial twin of :func:`drag_parallel` for small particle counts."""
     u0, u1, u2, u3 = ufr
     r0, r1, r2, r3 = rfr
@@ -625,7 +637,7 @@ def drag_serial(pos, vel, rad, ufr, rfr, tw, nframes, geom, shape, rcode, rprm, 
     for blk in range((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
         c1, c2, c3 = _drag_block(blk * BLOCK_SIZE, min(n, (blk + 1) * BLOCK_SIZE), pos, vel, rad, u0, u1, u2, u3, r0, r1,
                                  r2, r3, tw, nframes, geom, shape, rcode, rprm, lcode, lprm, phys, interp, use_rho,
-                                 check_mesh, mrf, out)
+                                 check_mesh, mrf, out, fluid, want_fluid)
         nbad += c1
         nneg += c2
         nmesh += c3

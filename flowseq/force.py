@@ -301,14 +301,14 @@ def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
     return best
 
 
-def _check_out(out, n: int) -> np.ndarray:
+def _check_out(out, n: int, name: str = "out") -> np.ndarray:
     if out is None:
         return np.empty((n, 3))
     if not isinstance(out, np.ndarray) or out.dtype != _F64 or out.shape != (n, 3):
         got = f"{out.dtype} array of shape {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__
-        raise FlowseqError(f"out must be a float64 array of shape ({n}, 3), got {got}")
+        raise FlowseqError(f"{name} must be a float64 array of shape ({n}, 3), got {got}")
     if not out.flags.c_contiguous or not out.flags.writeable:
-        raise FlowseqError("out must be a C-contiguous, writeable array (e.g. np.empty((N, 3)))")
+        raise FlowseqError(f"{name} must be a C-contiguous, writeable array (e.g. np.empty((N, 3)))")
     return out
 
 
@@ -316,6 +316,7 @@ def _check_out(out, n: int) -> np.ndarray:
 # DragForce
 
 _NO_MRF = np.zeros((0, _k.MRF_ROW))
+_NO_FLUID = np.zeros((1, 3))  # the kernel's fluid output when none is asked for
 
 
 class DragForce:
@@ -481,7 +482,7 @@ class DragForce:
     def _check_time(time):
         return as_time(time)
 
-    def compute(self, positions, velocities, radii, time=None, out=None) -> np.ndarray:
+    def compute(self, positions, velocities, radii, time=None, out=None, fluid_out=None) -> np.ndarray:
         """Drag force on each particle.
 
         Parameters
@@ -499,6 +500,10 @@ class DragForce:
         out : (N, 3) float64 ndarray, optional
             C-contiguous array to fill in place (and return).  Its contents
             are unspecified if an error is raised.
+        fluid_out : (N, 3) float64 ndarray, optional
+            Also fill this with the fluid velocity the drag used (what
+            :meth:`fluid_velocity` returns: zero outside the region), in the
+            same pass.
 
         Returns
         -------
@@ -515,12 +520,17 @@ class DragForce:
             the smallest bin.
         """
         if _has_dask(positions, velocities, radii):
+            if fluid_out is not None:
+                raise FlowseqError("fluid_out= is not available with dask arrays; call fluid_velocity() instead")
             from .distributed import compute_dask
 
             return compute_dask(self, positions, velocities, radii, time=time, out=out)
         pos, vel, rad = _particle_arrays(positions, velocities, radii)
         n = pos.shape[0]
         out = _check_out(out, n)
+        fluid = _NO_FLUID if fluid_out is None else _check_out(fluid_out, n, "fluid_out")
+        if fluid_out is not None and np.shares_memory(fluid, out):
+            raise FlowseqError("fluid_out and out must be different arrays")
         t = self._check_time(time)
         fr = self._frames_for(t, n)
         mrf = self._mrf_rows(t)
@@ -529,6 +539,7 @@ class DragForce:
         args = (
             pos, vel, rad, fr.ufr, fr.rfr, fr.tw, fr.nframes, self._geom, self._shape, self._rcode, self._rprm,
             self._lcode, self._lprm, self._phys, self.interpolate_run, self.use_density_field, self.check_mesh, mrf, out,
+            fluid, fluid_out is not None,
         )
         nbad, nneg, nmesh = _k.run(_k.drag_serial, _k.drag_parallel, n, *args)
         if nbad or nneg or nmesh:

@@ -204,6 +204,14 @@ class _Model:
                     f"drag must be a flowseq.DragForce (or have .compute and .fluid_velocity); {type(drag).__name__} has no .{attr}"
                 )
         self.drag = drag
+        import inspect
+
+        # a DragForce hands back the fluid velocity of the same pass (no second kernel call);
+        # only a compute that names fluid_out (not one taking **kwargs) is trusted to fill it
+        try:
+            self.fused = "fluid_out" in inspect.signature(drag.compute).parameters
+        except (TypeError, ValueError):
+            self.fused = False
         self.region = getattr(drag, "region", None)
         law = getattr(drag, "model", None)
         self.law = law if law is not None and hasattr(law, "cd") else None
@@ -265,15 +273,19 @@ class _Model:
         n = len(x)
         x = np.ascontiguousarray(x, dtype=np.float64)
         v = np.ascontiguousarray(v, dtype=np.float64)
-        force = np.ascontiguousarray(self.drag.compute(x, v, self.radii, time=t), dtype=np.float64)
+        u = np.zeros((n, 3))
+        if self.fused:
+            force = self.drag.compute(x, v, self.radii, time=t, fluid_out=u)  # u: 0 outside the region
+        else:
+            force = np.ascontiguousarray(self.drag.compute(x, v, self.radii, time=t), dtype=np.float64)
         inside = np.ascontiguousarray(self.inside(x))
         all_in = bool(inside.all())
         idx = None if all_in else np.flatnonzero(inside)
-        u = np.zeros((n, 3))
-        if all_in:
-            u[:] = self.drag.fluid_velocity(x, time=t)
-        elif idx.size:
-            u[idx] = self.drag.fluid_velocity(x[idx], time=t)
+        if not self.fused:
+            if all_in:
+                u[:] = self.drag.fluid_velocity(x, time=t)
+            elif idx.size:
+                u[idx] = self.drag.fluid_velocity(x[idx], time=t)
         rho_ratio = np.zeros(n)
         if self.buoyancy and (all_in or idx.size):
             sel = slice(None) if all_in else idx

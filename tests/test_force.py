@@ -648,3 +648,22 @@ def test_a_negative_density_field_is_an_error():
     field = make_field(grid, {"U_fluid": np.zeros(grid.shape + (3,)), "rho_fluid": rho})
     with pytest.raises(FieldError, match=r"'rho_fluid' is negative \(-1\) in cell \(0, 1, 1\)"):
         DragForce(field, SchillerNaumann(1e-6), region=Block(0, 1, 0, 1, 0, 1), use_density_field=True)
+
+
+@pytest.mark.parametrize("n", [pytest.param(200, id="serial"), pytest.param(40_000, id="parallel")])
+def test_fluid_out_equals_fluid_velocity(n, rng):
+    grid = Grid((0, 0, 0), (1, 1, 1), (8, 8, 8))
+    field = make_field(grid, {"U_fluid": rng.normal(size=grid.shape + (3,))})
+    drag = DragForce(field, SchillerNaumann(1e-6, 1000.0), region=Sphere(0.5, 0.5, 0.5, 0.4))
+    pos = rng.random((n, 3))
+    vel = rng.normal(size=(n, 3))
+    rad = np.full(n, 1e-3)
+    fluid = np.full((n, 3), np.nan)
+    forces = drag.compute(pos, vel, rad, fluid_out=fluid)
+    np.testing.assert_array_equal(forces, drag.compute(pos, vel, rad))
+    np.testing.assert_array_equal(fluid, drag.fluid_velocity(pos))
+    assert (fluid[~drag.region.contains(pos)] == 0).all()
+    with pytest.raises(FlowseqError, match=r"fluid_out must be a float64 array of shape \(%d, 3\)" % n):
+        drag.compute(pos, vel, rad, fluid_out=np.empty((n, 2)))
+    with pytest.raises(FlowseqError, match="fluid_out and out must be different arrays"):
+        drag.compute(pos, vel, rad, out=fluid, fluid_out=fluid)
