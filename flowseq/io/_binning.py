@@ -129,6 +129,34 @@ def _divide(out, counts):
                 out[f, c] /= counts[f]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _face_neighbours(f, nx, ny, nz, nb):
+    """Flat indices of the (up to 6) face neighbours of cell ``f`` into ``nb``; returns their count."""
+    i = f // (ny * nz)
+    j = (f // nz) % ny
+    kk = f % nz
+    m = 0
+    if i > 0:
+        nb[m] = f - ny * nz
+        m += 1
+    if i < nx - 1:
+        nb[m] = f + ny * nz
+        m += 1
+    if j > 0:
+        nb[m] = f - nz
+        m += 1
+    if j < ny - 1:
+        nb[m] = f + nz
+        m += 1
+    if kk > 0:
+        nb[m] = f - 1
+        m += 1
+    if kk < nz - 1:
+        nb[m] = f + 1
+        m += 1
+    return m
+
+
 @njit(cache=True, nogil=True)
 def _fill_passes(out, defined, nx, ny, nz):
     """Fill undefined cells pass by pass from face neighbours defined before the pass.
@@ -170,28 +198,7 @@ def _fill_passes(out, defined, nx, ny, nz):
         passes += 1
         for q in range(nfront):
             f = front[q]
-            i = f // (ny * nz)
-            j = (f // nz) % ny
-            kk = f % nz
-            m = 0
-            if i > 0:
-                nb[m] = f - ny * nz
-                m += 1
-            if i < nx - 1:
-                nb[m] = f + ny * nz
-                m += 1
-            if j > 0:
-                nb[m] = f - nz
-                m += 1
-            if j < ny - 1:
-                nb[m] = f + nz
-                m += 1
-            if kk > 0:
-                nb[m] = f - 1
-                m += 1
-            if kk < nz - 1:
-                nb[m] = f + 1
-                m += 1
+            m = _face_neighbours(f, nx, ny, nz, nb)
             cnt = 0
             for c in range(k):
                 acc[c] = 0.0
@@ -208,28 +215,7 @@ def _fill_passes(out, defined, nx, ny, nz):
         nnext = 0
         for q in range(nfront):
             f = front[q]
-            i = f // (ny * nz)
-            j = (f // nz) % ny
-            kk = f % nz
-            m = 0
-            if i > 0:
-                nb[m] = f - ny * nz
-                m += 1
-            if i < nx - 1:
-                nb[m] = f + ny * nz
-                m += 1
-            if j > 0:
-                nb[m] = f - nz
-                m += 1
-            if j < ny - 1:
-                nb[m] = f + nz
-                m += 1
-            if kk > 0:
-                nb[m] = f - 1
-                m += 1
-            if kk < nz - 1:
-                nb[m] = f + 1
-                m += 1
+            m = _face_neighbours(f, nx, ny, nz, nb)
             for s in range(m):
                 g = nb[s]
                 if state[g] == 0:
