@@ -292,7 +292,7 @@ def _drag_force(field, args):
 
 
 def _cmd_drag(args) -> int:
-    from .force import read_particles, write_forces
+    from .io.particles import read_particles, write_forces
 
     out = Path(args.output)
     if out.exists() and not args.force:
@@ -369,7 +369,7 @@ def _script_drag(args):
 
 
 def _track_configured(args) -> int:
-    from .force import read_particles
+    from .io.particles import read_particles
     from .regions import Block
     from .track import seed_particles, track
 

@@ -553,33 +553,16 @@ def _shifted(exc: FlowseqError, start: int) -> FlowseqError:
 
 
 from .time_interp import as_time as _check_time  # noqa: E402
-
-
-def _particle_input(name: str, value, ndim: int):
-    """``value`` as a dask array or an ndarray of shape (N, 3) / (N,), checked."""
-    if isinstance(value, (xr.DataArray, xr.Variable)):
-        value = value.data
-    arr = value if is_dask_collection(value) else np.asarray(value)
-    if np.dtype(arr.dtype).kind not in "fiu":
-        raise ParticleInputError(f"{name} must be an array of numbers, got dtype {arr.dtype}")
-    if arr.ndim != ndim or (ndim == 2 and arr.shape[1] != 3):
-        want = "(N, 3)" if ndim == 2 else "(N,)"
-        raise ParticleInputError(f"{name} must have shape {want}, got {arr.shape}")
-    if is_dask_collection(arr) and any(math.isnan(c) for c in arr.chunks[0]):
-        raise ParticleInputError(
-            f"{name} has unknown chunk sizes (NaN, e.g. after boolean indexing); "
-            f"call {name}.compute_chunk_sizes() first"
-        )
-    return arr
+from .particles import as_particle_array  # noqa: E402
 
 
 def _aligned(positions, velocities, radii):
     """The three inputs as dask arrays chunked alike along the particles (axis 0), one chunk across."""
     da = _import_dask_array()
     arrays = {
-        "positions": _particle_input("positions", positions, 2),
-        "velocities": _particle_input("velocities", velocities, 2),
-        "radii": _particle_input("radii", radii, 1),
+        "positions": as_particle_array("positions", positions, 2, lazy=True),
+        "velocities": as_particle_array("velocities", velocities, 2, lazy=True),
+        "radii": as_particle_array("radii", radii, 1, lazy=True),
     }
     n = [int(a.shape[0]) for a in arrays.values()]
     if len(set(n)) != 1:

@@ -8,7 +8,7 @@ This module holds
   same protocol for transient fields;
 - :class:`DragForce`, configuration checked once at construction, then one
   fused numba pass per call (region test, gather, trilinear or bin value,
-  time blend, MRF, drag law) — see :mod:`flowseq._kernels`;
+  time blend, MRF, drag law) — see :mod:`flowseq.kernels.fused`;
 - :func:`read_particles` / :func:`write_forces`, the particle and force files
   of ``flowseq drag``, and :func:`~flowseq.drag.law_from_options`
   (re-exported from :mod:`flowseq.drag`).
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import sys
-import os
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,30 +25,17 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import _kernels as _k
+from .kernels import fused as _k
 from .drag import DragLaw, law_from_options
 from .errors import FieldError, FlowseqError, FlowseqWarning, MeshCheckError, ParticleInputError, RegionError
 from .field import DENSITY, VELOCITY, field_grid
 from .time_interp import as_time
 from .grid import Grid
-from .io._atomic import atomic_output
+from .particles import FLOAT_TYPES as _FLOAT_TYPES, as_points, check_out, particle_arrays
 from .regions import Region
 
-__all__ = [
-    "SteadySource",
-    "as_source",
-    "DragForce",
-    "read_particles",
-    "write_forces",
-    "law_from_options",
-    "PARTICLE_COLUMNS",
-]
+__all__ = ["SteadySource", "as_source", "DragForce", "law_from_options"]
 
-#: columns of a particle file, in the order :func:`read_particles` returns them
-PARTICLE_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
-
-_FLOAT_TYPES = (np.dtype(np.float32), np.dtype(np.float64))
-_F64 = np.dtype(np.float64)
 
 
 # ==========================================================================
@@ -244,44 +230,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 # ==========================================================================
-# particle input
-
-
-def _fmt_row(row) -> str:
-    return "(" + ", ".join(f"{float(v):.6g}" for v in row) + ")"
-
-
-def _as_particle_array(name: str, value, ndim: int) -> np.ndarray:
-    arr = value if type(value) is np.ndarray else np.asarray(value)
-    if arr.dtype not in _FLOAT_TYPES:
-        if arr.dtype.kind not in "fiu":
-            raise ParticleInputError(f"{name} must be an array of numbers, got dtype {arr.dtype}")
-        arr = arr.astype(np.float64)
-    if arr.ndim != ndim or (ndim == 2 and arr.shape[1] != 3):
-        want = "(N, 3)" if ndim == 2 else "(N,)"
-        raise ParticleInputError(f"{name} must have shape {want}, got {arr.shape}")
-    return arr
-
-
-def _particle_arrays(positions, velocities, radii):
-    """Check shapes and dtypes; return C-contiguous arrays of one dtype (float32 or float64)."""
-    pos = _as_particle_array("positions", positions, 2)
-    vel = _as_particle_array("velocities", velocities, 2)
-    rad = _as_particle_array("radii", radii, 1)
-    n = pos.shape[0]
-    if vel.shape[0] != n or rad.shape[0] != n:
-        raise ParticleInputError(
-            f"positions, velocities and radii must describe the same particles: got {n}, {vel.shape[0]} and {rad.shape[0]} rows"
-        )
-    if not (pos.dtype == vel.dtype == rad.dtype):
-        pos, vel, rad = pos.astype(np.float64), vel.astype(np.float64), rad.astype(np.float64)
-    if not pos.flags.c_contiguous:
-        pos = np.ascontiguousarray(pos)
-    if not vel.flags.c_contiguous:
-        vel = np.ascontiguousarray(vel)
-    if not rad.flags.c_contiguous:
-        rad = np.ascontiguousarray(rad)
-    return pos, vel, rad
+# particle errors
 
 
 def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
@@ -299,17 +248,6 @@ def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
             value = float(row[np.flatnonzero(~np.isfinite(row))[0]]) if a.ndim == 2 else float(row)
             best = (i, name, value)
     return best
-
-
-def _check_out(out, n: int, name: str = "out") -> np.ndarray:
-    if out is None:
-        return np.empty((n, 3))
-    if not isinstance(out, np.ndarray) or out.dtype != _F64 or out.shape != (n, 3):
-        got = f"{out.dtype} array of shape {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__
-        raise FlowseqError(f"{name} must be a float64 array of shape ({n}, 3), got {got}")
-    if not out.flags.c_contiguous or not out.flags.writeable:
-        raise FlowseqError(f"{name} must be a C-contiguous, writeable array (e.g. np.empty((N, 3)))")
-    return out
 
 
 # ==========================================================================
@@ -525,10 +463,10 @@ class DragForce:
             from .distributed import compute_dask
 
             return compute_dask(self, positions, velocities, radii, time=time, out=out)
-        pos, vel, rad = _particle_arrays(positions, velocities, radii)
+        pos, vel, rad = particle_arrays(positions, velocities, radii)
         n = pos.shape[0]
-        out = _check_out(out, n)
-        fluid = _NO_FLUID if fluid_out is None else _check_out(fluid_out, n, "fluid_out")
+        out = check_out(out, n)
+        fluid = _NO_FLUID if fluid_out is None else check_out(fluid_out, n, "fluid_out")
         if fluid_out is not None and np.shares_memory(fluid, out):
             raise FlowseqError("fluid_out and out must be different arrays")
         t = self._check_time(time)
@@ -567,9 +505,7 @@ class DragForce:
         )
 
     def _fluid(self, positions, time, want_rho: bool):
-        pos = _as_particle_array("positions", positions, 2)
-        if not pos.flags.c_contiguous:
-            pos = np.ascontiguousarray(pos)
+        pos = as_points("positions", positions)
         n = pos.shape[0]
         t = self._check_time(time)
         fr = self._frames_for(t, n)
@@ -670,155 +606,3 @@ def _mrf_list(mrf, grid: Grid) -> tuple:
         items.append(m)
     check_mrfs(items, grid)
     return tuple(items)
-
-
-# ==========================================================================
-# particle and force files
-
-
-def _split(line: str, comma: bool) -> list[str]:
-    if comma:
-        return [t.strip().strip('"').strip("'").strip() for t in line.rstrip("\r\n").split(",")]
-    return line.split()
-
-
-def read_particles(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a particle file: a header naming ``x y z vx vy vz radius``, then one line per particle.
-
-    Parameters
-    ----------
-    path : path
-        Text file, comma- or whitespace-separated (decided by the header
-        line); the columns may come in any order, extra columns are ignored,
-        blank lines are skipped.
-
-    Returns
-    -------
-    positions : (N, 3) float64 ndarray
-    velocities : (N, 3) float64 ndarray
-    radii : (N,) float64 ndarray
-
-    Raises
-    ------
-    ParticleInputError
-        Missing header columns, a line with the wrong number of columns, a
-        token that is not a number, a non-finite value or a negative radius;
-        the message starts with ``path:line:``.
-    """
-    import pandas as pd
-
-    path = Path(path)
-    if not path.is_file():
-        raise ParticleInputError(f"{path}: no such particle file")
-    header = None
-    header_line = 0
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            if line.strip():
-                header, header_line = line, lineno
-                break
-    if header is None:
-        raise ParticleInputError(f"{path}: the file is empty; expected a header line 'x y z vx vy vz radius'")
-    comma = "," in header
-    names = [t.lower() for t in _split(header, comma)]
-    missing = [c for c in PARTICLE_COLUMNS if c not in names]
-    if missing:
-        raise ParticleInputError(
-            f"{path}:{header_line}: the header must name the columns {' '.join(PARTICLE_COLUMNS)} "
-            f"(comma or whitespace separated); missing {', '.join(missing)} in {header.strip()!r}"
-        )
-    cols = [names.index(c) for c in PARTICLE_COLUMNS]
-    data = None
-    try:
-        frame = pd.read_csv(
-            path,
-            sep="," if comma else r"\s+",
-            header=None,
-            skiprows=header_line,
-            skip_blank_lines=True,
-            dtype=np.float64,
-            engine="c",
-        )
-        values = frame.to_numpy(dtype=np.float64)
-        if values.shape[1] == len(names):
-            data = values[:, cols]
-            if not (np.isfinite(values).all() and (data[:, 6] >= 0).all()):
-                data = None
-    except pd.errors.EmptyDataError:
-        data = np.empty((0, len(PARTICLE_COLUMNS)))
-    except (ValueError, pd.errors.ParserError):
-        data = None
-    if data is None:
-        _scan_particle_file(path, header_line, names, comma)  # raises with the line
-        raise ParticleInputError(f"{path}: could not be read as a particle table")  # pragma: no cover
-    return np.ascontiguousarray(data[:, 0:3]), np.ascontiguousarray(data[:, 3:6]), np.ascontiguousarray(data[:, 6])
-
-
-def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: bool) -> None:
-    """Find the first bad line of a particle file and raise an error naming it (error path only)."""
-    ncol = len(names)
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            if lineno <= header_line or not line.strip():
-                continue
-            tokens = _split(line, comma)
-            if len(tokens) != ncol:
-                raise ParticleInputError(f"{path}:{lineno}: expected {ncol} columns ({' '.join(names)}), got {len(tokens)}")
-            for name, tok in zip(names, tokens):
-                try:
-                    v = float(tok)
-                except ValueError:
-                    raise ParticleInputError(f"{path}:{lineno}: {tok!r} in column {name} is not a number") from None
-                if not math.isfinite(v):
-                    raise ParticleInputError(f"{path}:{lineno}: value {tok!r} in column {name} is not finite")
-                if name == "radius" and v < 0:
-                    raise ParticleInputError(f"{path}:{lineno}: radius {tok} is negative")
-
-
-def write_forces(path: str | os.PathLike, positions, forces, *, force: bool = False, time: float | None = None) -> Path:
-    """Write particle positions and forces: ``.csv`` or ``.nc`` by suffix.
-
-    Parameters
-    ----------
-    path : path
-        ``.csv``: header ``x,y,z,fx,fy,fz`` (``time,`` first when ``time`` is
-        given), full-precision values.  ``.nc``: NetCDF with variables
-        ``x, y, z, fx, fy, fz`` over the dimension ``particle`` (and a scalar
-        ``time``).
-    positions, forces : (N, 3) array_like
-        [length], [force].
-    force : bool
-        Overwrite an existing file.
-    time : float, optional
-        The time the forces were computed at.
-
-    The file is written beside the target and renamed into place (atomic).
-    """
-    p = Path(path)
-    pos = np.asarray(positions, dtype=np.float64)
-    f = np.asarray(forces, dtype=np.float64)
-    if pos.ndim != 2 or pos.shape[1] != 3 or f.shape != pos.shape:
-        raise FlowseqError(f"positions and forces must both have shape (N, 3), got {pos.shape} and {f.shape}")
-    suffix = p.suffix.lower()
-    if suffix not in (".csv", ".nc"):
-        raise FlowseqError(f"cannot write forces to {p}: the file name must end in .csv or .nc")
-    columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "fx": f[:, 0], "fy": f[:, 1], "fz": f[:, 2]}
-    with atomic_output(p, force=force) as tmp:
-        if suffix == ".csv":
-            import pandas as pd
-
-            table = pd.DataFrame(columns)
-            if time is not None:
-                table.insert(0, "time", float(time))
-            table.to_csv(tmp, index=False)
-        else:
-            units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
-            ds = xr.Dataset({k: ("particle", v, {"long_name": f"particle {k}", "units": units[k]}) for k, v in columns.items()})
-            if time is not None:
-                ds = ds.assign_coords(time=float(time))
-            ds.attrs["title"] = "drag forces on particles (flowseq)"
-            from .io.netcdf_ import NETCDF_LOCK
-
-            with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
-                ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-    return p

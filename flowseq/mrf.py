@@ -17,7 +17,7 @@ at ``x`` inside the region at time ``t``, with ``o`` a point on the axis and
 
 A density field is a scalar: only its sampling position is mapped.  The
 arithmetic is done per particle by the fused kernels, from the rows built by
-:func:`flowseq._kernels.mrf_row` (the one packing of an MRF).
+:func:`flowseq.kernels.fused.mrf_row` (the one packing of an MRF).
 """
 
 from __future__ import annotations

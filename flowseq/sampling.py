@@ -14,7 +14,7 @@ N points, with the rules of SPEC §5:
 
 Points must lie within the grid (up to a rounding tolerance of ``1e-9`` of
 the extent); a point outside is an error naming it and the grid's bounds.
-The kernels are in :mod:`flowseq._kernels`; the drag computation
+The kernels are in :mod:`flowseq.kernels.fused`; the drag computation
 (:class:`flowseq.DragForce`) uses the same cell location and gather.
 """
 
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels as _k
+from .kernels import fused as _k
 from .errors import FieldError, FlowseqError, ParticleInputError
 from .force import _accepts_keyword, as_source
 from .time_interp import as_time

@@ -4,7 +4,7 @@
 :class:`~flowseq.force.DragForce`, any law, MRF and transient sequences
 included), gravity and optional buoyancy, and writes their trajectories
 (:mod:`flowseq.trajectory`).  :func:`seed_particles` places particles in a
-region (:func:`flowseq.force.read_particles` reads them from a file), and
+region (:func:`flowseq.io.particles.read_particles` reads them from a file), and
 :func:`run_sample` runs the bundled transient sample (``flowseq track`` with
 no arguments).
 
@@ -27,6 +27,7 @@ import xarray as xr
 from numba import njit
 
 from .errors import FlowseqError, OutputExistsError, ParticleInputError, TimeRangeError
+from .particles import as_per_particle, as_vectors
 
 __all__ = ["track", "seed_particles", "run_sample", "sample_dir", "sample_drag", "SAMPLE_DEFAULTS"]
 
@@ -40,40 +41,6 @@ _DLN = 1e-4
 
 # ---------------------------------------------------------------------------
 # input checking
-
-
-def _as_vectors(name: str, value, n: int | None) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ParticleInputError(f"{name} must be an (N, 3) array of numbers") from None
-    if arr.ndim == 1 and arr.shape[0] == 3 and n in (None, 1):
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ParticleInputError(f"{name} must have shape (N, 3), got {arr.shape}")
-    if n is not None and arr.shape[0] != n:
-        raise ParticleInputError(f"{name} has {arr.shape[0]} rows but positions has {n}; give one row per particle")
-    bad = ~np.isfinite(arr).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ParticleInputError(f"{name} of particle {i} is not finite: {arr[i].tolist()}")
-    return arr
-
-
-def _as_per_particle(name: str, value, n: int, what: str) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ParticleInputError(f"{name} must be a number or an (N,) array of numbers") from None
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ParticleInputError(f"{name} must be a number or have shape ({n},), got {arr.shape}")
-    bad = ~(np.isfinite(arr) & (arr > 0))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ParticleInputError(f"{name} of particle {i} is {float(arr[i])!r}; {what} must be positive and finite")
-    return arr
 
 
 def _finite_scalar(name: str, value) -> float:
@@ -483,13 +450,13 @@ def track(
     outside the drag region.  The particle mass is ``4/3 pi r^3 rho_p``.
     """
     # ---- inputs
-    pos = _as_vectors("positions", positions, None)
+    pos = as_vectors("positions", positions, None)
     n = pos.shape[0]
     if n == 0:
         raise ParticleInputError("positions is empty: give at least one particle")
-    vel = np.zeros((n, 3)) if velocities is None else _as_vectors("velocities", velocities, n)
-    rad = _as_per_particle("radii", radii, n, "a radius")
-    rho_p = _as_per_particle("particle_density", particle_density, n, "a particle density")
+    vel = np.zeros((n, 3)) if velocities is None else as_vectors("velocities", velocities, n)
+    rad = as_per_particle("radii", radii, n, "a radius")
+    rho_p = as_per_particle("particle_density", particle_density, n, "a particle density")
     t0 = _finite_scalar("t_start", t_start)
     t1 = _finite_scalar("t_end", t_end)
     step = _finite_scalar("dt", dt)
@@ -499,7 +466,7 @@ def track(
         raise ParticleInputError(f"t_end ({t1!r}) is before t_start ({t0!r}); give t_end >= t_start")
     if isinstance(output_every, bool) or not isinstance(output_every, (int, np.integer)) or output_every < 1:
         raise ParticleInputError(f"output_every must be a positive integer, got {output_every!r}")
-    g = _as_vectors("gravity", gravity, 1)[0]
+    g = as_vectors("gravity", gravity, 1)[0]
     mass = (4.0 / 3.0) * math.pi * rad**3 * rho_p
     model = _Model(drag, rad, mass, rho_p, g, buoyancy)
     if on_exit not in ("continue", "stop"):
@@ -680,8 +647,8 @@ def seed_particles(region, n: int, radius, *, seed=None, rng: np.random.Generato
         radii = r.copy()
     else:
         raise ParticleInputError(f"radius must be a number, (lo, hi) or shape ({n},), got shape {r.shape}")
-    radii = _as_per_particle("radius", radii, n, "a radius")
-    vel = np.zeros((n, 3)) if velocity is None else np.broadcast_to(_as_vectors("velocity", velocity, 1)[0], (n, 3)).copy()
+    radii = as_per_particle("radius", radii, n, "a radius")
+    vel = np.zeros((n, 3)) if velocity is None else np.broadcast_to(as_vectors("velocity", velocity, 1)[0], (n, 3)).copy()
     return out, vel, radii
 
 

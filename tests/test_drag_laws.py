@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flowseq import ConstantCd, Dallavalle, DragLaw, FlowseqError, HaiderLevenspiel, SchillerNaumann, Stokes
-from flowseq import _kernels as K
+from flowseq.kernels import fused as K
 from flowseq.drag import law_from_options
 
 RE = np.array([1e-3, 0.1, 1.0, 10.0, 100.0, 500.0, 1000.0, 1e4, 1e5])

@@ -27,9 +27,10 @@ from flowseq import (
     make_field,
     sample,
 )
-from flowseq import _kernels as K
+from flowseq.kernels import fused as K
 from flowseq.errors import FieldError, MeshCheckError, OutputExistsError, ParticleInputError, RegionError
-from flowseq.force import SteadySource, read_particles, write_forces
+from flowseq.force import SteadySource
+from flowseq.io.particles import read_particles, write_forces
 
 NU = 2e-4
 RHO = 1000.0

@@ -46,7 +46,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .regions import _SURFACE_RTOL, BLOCK, CONE, CYLINDER, SPHERE
+from ..regions import _SURFACE_RTOL, BLOCK, CONE, CYLINDER, SPHERE
 
 __all__ = [
     "LAW_SCHILLER_NAUMANN",

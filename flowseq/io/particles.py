@@ -1,0 +1,166 @@
+"""Particle and force files of ``flowseq drag``: :func:`read_particles`, :func:`write_forces`."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from ..errors import FlowseqError, ParticleInputError
+from ._atomic import atomic_output
+
+__all__ = ["read_particles", "write_forces", "PARTICLE_COLUMNS"]
+
+#: columns of a particle file, in the order :func:`read_particles` returns them
+PARTICLE_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
+
+
+def _split(line: str, comma: bool) -> list[str]:
+    if comma:
+        return [t.strip().strip('"').strip("'").strip() for t in line.rstrip("\r\n").split(",")]
+    return line.split()
+
+
+def read_particles(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a particle file: a header naming ``x y z vx vy vz radius``, then one line per particle.
+
+    Parameters
+    ----------
+    path : path
+        Text file, comma- or whitespace-separated (decided by the header
+        line); the columns may come in any order, extra columns are ignored,
+        blank lines are skipped.
+
+    Returns
+    -------
+    positions : (N, 3) float64 ndarray
+    velocities : (N, 3) float64 ndarray
+    radii : (N,) float64 ndarray
+
+    Raises
+    ------
+    ParticleInputError
+        Missing header columns, a line with the wrong number of columns, a
+        token that is not a number, a non-finite value or a negative radius;
+        the message starts with ``path:line:``.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise ParticleInputError(f"{path}: no such particle file")
+    header = None
+    header_line = 0
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if line.strip():
+                header, header_line = line, lineno
+                break
+    if header is None:
+        raise ParticleInputError(f"{path}: the file is empty; expected a header line 'x y z vx vy vz radius'")
+    comma = "," in header
+    names = [t.lower() for t in _split(header, comma)]
+    missing = [c for c in PARTICLE_COLUMNS if c not in names]
+    if missing:
+        raise ParticleInputError(
+            f"{path}:{header_line}: the header must name the columns {' '.join(PARTICLE_COLUMNS)} "
+            f"(comma or whitespace separated); missing {', '.join(missing)} in {header.strip()!r}"
+        )
+    cols = [names.index(c) for c in PARTICLE_COLUMNS]
+    data = None
+    try:
+        frame = pd.read_csv(
+            path,
+            sep="," if comma else r"\s+",
+            header=None,
+            skiprows=header_line,
+            skip_blank_lines=True,
+            dtype=np.float64,
+            engine="c",
+        )
+        values = frame.to_numpy(dtype=np.float64)
+        if values.shape[1] == len(names):
+            data = values[:, cols]
+            if not (np.isfinite(values).all() and (data[:, 6] >= 0).all()):
+                data = None
+    except pd.errors.EmptyDataError:
+        data = np.empty((0, len(PARTICLE_COLUMNS)))
+    except (ValueError, pd.errors.ParserError):
+        data = None
+    if data is None:
+        _scan_particle_file(path, header_line, names, comma)  # raises with the line
+        raise ParticleInputError(f"{path}: could not be read as a particle table")  # pragma: no cover
+    return np.ascontiguousarray(data[:, 0:3]), np.ascontiguousarray(data[:, 3:6]), np.ascontiguousarray(data[:, 6])
+
+
+def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: bool) -> None:
+    """Find the first bad line of a particle file and raise an error naming it (error path only)."""
+    ncol = len(names)
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if lineno <= header_line or not line.strip():
+                continue
+            tokens = _split(line, comma)
+            if len(tokens) != ncol:
+                raise ParticleInputError(f"{path}:{lineno}: expected {ncol} columns ({' '.join(names)}), got {len(tokens)}")
+            for name, tok in zip(names, tokens):
+                try:
+                    v = float(tok)
+                except ValueError:
+                    raise ParticleInputError(f"{path}:{lineno}: {tok!r} in column {name} is not a number") from None
+                if not math.isfinite(v):
+                    raise ParticleInputError(f"{path}:{lineno}: value {tok!r} in column {name} is not finite")
+                if name == "radius" and v < 0:
+                    raise ParticleInputError(f"{path}:{lineno}: radius {tok} is negative")
+
+
+def write_forces(path: str | os.PathLike, positions, forces, *, force: bool = False, time: float | None = None) -> Path:
+    """Write particle positions and forces: ``.csv`` or ``.nc`` by suffix.
+
+    Parameters
+    ----------
+    path : path
+        ``.csv``: header ``x,y,z,fx,fy,fz`` (``time,`` first when ``time`` is
+        given), full-precision values.  ``.nc``: NetCDF with variables
+        ``x, y, z, fx, fy, fz`` over the dimension ``particle`` (and a scalar
+        ``time``).
+    positions, forces : (N, 3) array_like
+        [length], [force].
+    force : bool
+        Overwrite an existing file.
+    time : float, optional
+        The time the forces were computed at.
+
+    The file is written beside the target and renamed into place (atomic).
+    """
+    p = Path(path)
+    pos = np.asarray(positions, dtype=np.float64)
+    f = np.asarray(forces, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3 or f.shape != pos.shape:
+        raise FlowseqError(f"positions and forces must both have shape (N, 3), got {pos.shape} and {f.shape}")
+    suffix = p.suffix.lower()
+    if suffix not in (".csv", ".nc"):
+        raise FlowseqError(f"cannot write forces to {p}: the file name must end in .csv or .nc")
+    columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "fx": f[:, 0], "fy": f[:, 1], "fz": f[:, 2]}
+    with atomic_output(p, force=force) as tmp:
+        if suffix == ".csv":
+            import pandas as pd
+
+            table = pd.DataFrame(columns)
+            if time is not None:
+                table.insert(0, "time", float(time))
+            table.to_csv(tmp, index=False)
+        else:
+            units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
+            ds = xr.Dataset({k: ("particle", v, {"long_name": f"particle {k}", "units": units[k]}) for k, v in columns.items()})
+            if time is not None:
+                ds = ds.assign_coords(time=float(time))
+            ds.attrs["title"] = "drag forces on particles (flowseq)"
+            from .netcdf_ import NETCDF_LOCK
+
+            with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
+                ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+    return p
