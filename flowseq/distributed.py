@@ -432,7 +432,8 @@ def recipe_for(drag) -> DragRecipe:
     """
     if isinstance(drag, DragRecipe):
         return drag
-    from .force import DragForce, SteadySource
+    from .force import DragForce
+    from .source import SteadySource
     from .sequence import FlowSequence
 
     if not isinstance(drag, DragForce):
@@ -448,7 +449,7 @@ def recipe_for(drag) -> DragRecipe:
             model = args.pop("model")
         else:
             source = drag.source
-            field = source._ds if isinstance(source, SteadySource) else source
+            field = source.dataset if isinstance(source, SteadySource) else source
             model = drag.model
             args = {
                 "region": drag.region,

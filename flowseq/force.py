@@ -31,202 +31,12 @@ from .errors import FieldError, FlowseqError, FlowseqWarning, MeshCheckError, Pa
 from .field import DENSITY, VELOCITY, field_grid
 from .time_interp import as_time
 from .grid import Grid
-from .particles import FLOAT_TYPES as _FLOAT_TYPES, as_points, check_out, particle_arrays
+from .particles import as_points, check_out, particle_arrays
+from .source import Frames, as_source, pack_frames
 from .regions import Region
 
-__all__ = ["SteadySource", "as_source", "DragForce", "law_from_options"]
+__all__ = ["DragForce"]
 
-
-
-# ==========================================================================
-# field sources
-
-
-class SteadySource:
-    """A steady field (an ``xr.Dataset``) seen through the field-source protocol.
-
-    Parameters
-    ----------
-    ds : xr.Dataset
-        A field (SPEC §2) without a ``time`` dimension (or with one frame).
-
-    Notes
-    -----
-    **Field-source protocol.**  :class:`DragForce` and :func:`flowseq.sample`
-    accept an ``xr.Dataset`` (wrapped in this class) or any object with:
-
-    ``grid`` : :class:`~flowseq.grid.Grid`
-        The grid every frame lives on.
-    ``variables`` : collection of str
-        Names of the variables available (``"U_fluid"``, ``"rho_fluid"``, ...).
-    ``is_transient`` : bool
-        ``True`` when the field depends on time; ``time=None`` is then refused
-        by ``DragForce`` ("a FlowSequence needs a time: pass time=...").
-    ``frames_at(time, names) -> list[tuple[float, dict[str, np.ndarray]]]``
-        The weights and arrays of the 1, 2 or 4 frames whose weighted sum is
-        the field at ``time`` (``time`` a float, or ``None`` for a steady
-        source): linear blending gives ``[(1 - w, F_k), (w, F_k+1)]``, a
-        cubic blend four frames, a steady field ``[(1.0, F)]``, a time equal
-        to a frame time may give ``[(1.0, F_k)]``.  Each dict maps every
-        requested name to a **C-contiguous** array in canonical cell order:
-        vectors ``(nx, ny, nz, 3)``, scalars ``(nx, ny, nz)``, float32 or
-        float64 (all frames of one call the same dtype; a density of another
-        dtype than the velocity is converted per call).  The arrays are only
-        read, and only during the call; they may be reused afterwards.
-        Out-of-range times raise the source's own error (e.g.
-        ``TimeRangeError``).  A source may accept the optional keyword
-        ``npoints`` (the number of particles of the call, e.g. to decide
-        whether to blend the frames on the grid once instead of per particle);
-        ``DragForce`` passes it when the signature has it.
-
-    A non-transient source is asked once, at ``DragForce`` construction, with
-    ``time=None``; its arrays are kept.
-    """
-
-    is_transient = False
-
-    def __init__(self, ds: xr.Dataset):
-        if not isinstance(ds, xr.Dataset):
-            raise FieldError(f"a steady field must be an xarray.Dataset, got {type(ds).__name__}")
-        if "time" in ds.dims:
-            nt = ds.sizes["time"]
-            if nt != 1:
-                raise FieldError(
-                    f"the dataset has a time dimension with {nt} frames; open it with "
-                    "flowseq.open_sequence(path) for a transient field, or pick one frame with ds.isel(time=k)"
-                )
-            ds = ds.isel(time=0)
-        self.grid: Grid = field_grid(ds)
-        self.variables: tuple[str, ...] = tuple(str(n) for n in ds.data_vars)
-        self._ds = ds
-        self._arrays: dict[str, np.ndarray] = {}
-
-    def array(self, name: str) -> np.ndarray:
-        """The stored array of ``name``: ``(nx, ny, nz[, 3])``, C-contiguous, float32 or float64."""
-        if name not in self._arrays:
-            self._arrays[name] = _storage_array(self._ds, name, self.grid)
-        return self._arrays[name]
-
-    def frames_at(self, time, names: Sequence[str]) -> list[tuple[float, dict[str, np.ndarray]]]:
-        """``[(1.0, {name: array})]``: a steady field is one frame at every time."""
-        return [(1.0, {n: self.array(n) for n in names})]
-
-    def __repr__(self) -> str:
-        return f"SteadySource({self.grid.describe()}, variables={list(self.variables)})"
-
-
-def _storage_array(ds: xr.Dataset, name: str, grid: Grid) -> np.ndarray:
-    """``ds[name]`` as a C-contiguous ``(nx, ny, nz[, 3])`` array, float32/float64 kept as stored."""
-    if name not in ds.data_vars:
-        raise FieldError(f"the field has no variable {name!r}; it has {', '.join(map(str, ds.data_vars)) or 'none'}")
-    var = ds[name]
-    spatial = ("x", "y", "z")
-    extra = [d for d in var.dims if d not in spatial]
-    if any(d not in var.dims for d in spatial) or extra not in ([], ["component"]):
-        raise FieldError(f"variable {name!r} has dimensions {var.dims}; expected (x, y, z) or (x, y, z, component)")
-    if extra and var.sizes["component"] != 3:
-        raise FieldError(f"variable {name!r} has {var.sizes['component']} components; a vector has 3")
-    var = var.transpose(*spatial, *extra)
-    arr = np.asarray(var.values)
-    if arr.dtype not in _FLOAT_TYPES:
-        if arr.dtype.kind not in "fiu":
-            raise FieldError(f"variable {name!r} has dtype {arr.dtype}; a field variable must hold numbers")
-        arr = arr.astype(np.float64)
-    arr = np.ascontiguousarray(arr)
-    if arr.shape[:3] != grid.shape:
-        raise FieldError(f"variable {name!r} has spatial shape {arr.shape[:3]}, the grid has {grid.shape}")
-    finite = np.isfinite(arr)
-    if not finite.all():
-        bad = np.argwhere(~finite)[0]
-        cell = tuple(int(v) for v in bad[:3])
-        centre = grid.lo + (np.array(cell) + 0.5) * grid.spacing
-        raise FieldError(
-            f"variable {name!r} has {int((~finite).sum())} non-finite values, the first {float(arr[tuple(bad)])!r} "
-            f"in cell {cell} (centre {', '.join(f'{c:.6g}' for c in centre)}); fill them before sampling"
-        )
-    if name == DENSITY and arr.size and float(arr.min()) < 0:
-        cell = tuple(int(v) for v in np.unravel_index(int(np.argmin(arr)), arr.shape)[:3])
-        raise FieldError(
-            f"variable {name!r} is negative ({float(arr.min()):g}) in cell {cell}; a fluid density must be >= 0"
-        )
-    return arr
-
-
-def as_source(field):
-    """A field-source for ``field``: a :class:`SteadySource` for a Dataset, the object itself otherwise."""
-    if isinstance(field, xr.Dataset):
-        return SteadySource(field)
-    if all(hasattr(field, a) for a in ("grid", "variables", "is_transient", "frames_at")):
-        return field
-    raise FieldError(
-        f"a field must be an xarray.Dataset (steady) or a FlowSequence (transient), got {type(field).__name__}"
-    )
-
-
-class _Frames:
-    """Frames of one call flattened for the kernels: ``(ncells, C)`` read-only views, weights, count."""
-
-    __slots__ = ("ufr", "rfr", "tw", "nframes")
-
-    def __init__(self, ufr, rfr, tw, nframes):
-        self.ufr = ufr
-        self.rfr = rfr
-        self.tw = tw
-        self.nframes = nframes
-
-
-def _flat_view(arr: np.ndarray, shape: tuple, ncomp: int, name: str, k: int) -> np.ndarray:
-    if not isinstance(arr, np.ndarray) or arr.shape != shape:
-        got = getattr(arr, "shape", type(arr).__name__)
-        raise FieldError(f"frame {k} of the field source: {name!r} has shape {got}, expected {shape}")
-    if not arr.flags.c_contiguous:
-        arr = np.ascontiguousarray(arr)
-    view = arr.reshape(-1, ncomp) if ncomp > 1 else arr.reshape(-1)
-    view = view.view()
-    view.flags.writeable = False
-    return view
-
-
-def _prepare_frames(frames, grid: Grid, names: Sequence[str], use_rho: bool) -> _Frames:
-    """Check a ``frames_at`` answer and flatten it for the kernels."""
-    if not isinstance(frames, (list, tuple)) or not 1 <= len(frames) <= 4:
-        n = len(frames) if isinstance(frames, (list, tuple)) else type(frames).__name__
-        raise FieldError(f"a field source must give 1 to 4 frames (weight, arrays), got {n}")
-    vec_shape = grid.shape + (3,)
-    us, rs, ws = [], [], []
-    for k, item in enumerate(frames):
-        try:
-            w, arrays = item
-            u = arrays[VELOCITY]
-            r = arrays[DENSITY] if use_rho else None
-        except (TypeError, ValueError, KeyError) as exc:
-            raise FieldError(
-                f"frame {k} of the field source must be (weight, {{{', '.join(map(repr, names))}: array}}), "
-                f"got {type(item).__name__} ({exc})"
-            ) from None
-        us.append(_flat_view(u, vec_shape, 3, VELOCITY, k))
-        if use_rho:
-            rs.append(_flat_view(r, grid.shape, 1, DENSITY, k))
-        ws.append(float(w))
-    dtypes = {u.dtype for u in us}
-    if len(dtypes) > 1 or next(iter(dtypes)) not in _FLOAT_TYPES:
-        us = [_readonly(u.astype(np.float64)) for u in us]
-    dt = us[0].dtype
-    if use_rho:
-        rs = [r if r.dtype == dt else _readonly(r.astype(dt)) for r in rs]
-    else:
-        rs = [_readonly(np.zeros(1, dtype=dt))]
-    n = len(us)
-    ufr = tuple(us[k] if k < n else us[0] for k in range(4))
-    rfr = tuple(rs[k] if k < len(rs) else rs[0] for k in range(4))
-    tw = np.zeros(4)
-    tw[:n] = ws
-    return _Frames(ufr, rfr, tw, n)
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
 
 
 # ==========================================================================
@@ -255,6 +65,7 @@ def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
 
 _NO_MRF = np.zeros((0, _k.MRF_ROW))
 _NO_FLUID = np.zeros((1, 3))  # the kernel's fluid output when none is asked for
+_NO_RHO = {np.dtype(t): np.zeros(1, dtype=t) for t in (np.float32, np.float64)}  # the density slot without a density field
 
 
 class DragForce:
@@ -327,6 +138,11 @@ class DragForce:
         use_density_field: bool = False,
         mrf=None,
     ):
+        self._args = (field, model)
+        self._options = dict(
+            region=region, attenuate=attenuate, interpolate_run=interpolate_run, check_mesh=check_mesh,
+            use_density_field=use_density_field, mrf=mrf,
+        )
         self.source = as_source(field)
         grid: Grid = self.source.grid
         self.grid = grid
@@ -374,10 +190,13 @@ class DragForce:
         self._lcode = int(model.kernel_code)
         self._lprm = np.ascontiguousarray(model.kernel_params, dtype=np.float64)
         self._phys = np.array([model.fluid_viscosity, model.fluid_density, att, float(np.min(grid.spacing))])
-        self._frames: _Frames | None = None
-        self._pass_npoints = _accepts_keyword(self.source.frames_at, "npoints")
+        self._frames: Frames | None = None
         if not self.source.is_transient:
-            self._frames = _prepare_frames(self.source.frames_at(None, self._names), grid, self._names, self.use_density_field)
+            self._frames = self._pack(self.source.frames_at(None, self._names, npoints=None))
+
+    def __reduce__(self):
+        """Pickled as its constructor arguments: a restored copy is built (and checked) afresh."""
+        return (_rebuild_drag, (self._args, self._options))
 
     # -- properties --------------------------------------------------------
     @property
@@ -388,7 +207,7 @@ class DragForce:
     @property
     def storage_dtype(self) -> np.dtype | None:
         """dtype of the stored velocity (float32 or float64; ``None`` for a transient source, known per call)."""
-        return None if self._frames is None else self._frames.ufr[0].dtype
+        return None if self._frames is None else self._frames.dtype
 
     def __repr__(self) -> str:
         return (
@@ -398,16 +217,18 @@ class DragForce:
         )
 
     # -- per call ----------------------------------------------------------
-    def _frames_for(self, time, npoints: int) -> _Frames:
+    def _pack(self, terms) -> Frames:
+        fr = pack_frames(terms, self.grid, self._names)
+        if not self.use_density_field:
+            fr.arrays[DENSITY] = (_NO_RHO[fr.dtype],) * 4
+        return fr
+
+    def _frames_for(self, time, npoints: int) -> Frames:
         if self._frames is not None:
             return self._frames
         if time is None:
             raise FlowseqError("a FlowSequence needs a time: pass time=... to compute() / fluid_velocity()")
-        if self._pass_npoints:
-            frames = self.source.frames_at(time, self._names, npoints=npoints)
-        else:
-            frames = self.source.frames_at(time, self._names)
-        return _prepare_frames(frames, self.grid, self._names, self.use_density_field)
+        return self._pack(self.source.frames_at(time, self._names, npoints=npoints))
 
     def _mrf_rows(self, time) -> np.ndarray:
         if not self.mrf:
@@ -475,7 +296,7 @@ class DragForce:
         if n == 0:
             return out
         args = (
-            pos, vel, rad, fr.ufr, fr.rfr, fr.tw, fr.nframes, self._geom, self._shape, self._rcode, self._rprm,
+            pos, vel, rad, fr.arrays[VELOCITY], fr.arrays[DENSITY], fr.weights, fr.n, self._geom, self._shape, self._rcode, self._rprm,
             self._lcode, self._lprm, self._phys, self.interpolate_run, self.use_density_field, self.check_mesh, mrf, out,
             fluid, fluid_out is not None,
         )
@@ -517,7 +338,7 @@ class DragForce:
                 _k.fluid_serial,
                 _k.fluid_parallel,
                 n,
-                pos, fr.ufr, fr.rfr, fr.tw, fr.nframes, self._geom, self._shape, self._rcode, self._rprm,
+                pos, fr.arrays[VELOCITY], fr.arrays[DENSITY], fr.weights, fr.n, self._geom, self._shape, self._rcode, self._rprm,
                 float(self._phys[1]), self.interpolate_run, self.use_density_field, want_rho, mrf, out_u, out_rho,
             )
             if nbad:
@@ -550,15 +371,8 @@ class DragForce:
         return self._fluid(positions, time, True)[1]
 
 
-def _accepts_keyword(fn, name: str) -> bool:
-    """Whether ``fn`` takes the keyword ``name`` (signature inspected once, at construction)."""
-    import inspect
-
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-    return name in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+def _rebuild_drag(args: tuple, options: dict) -> DragForce:
+    return DragForce(*args, **options)
 
 
 def _has_dask(*arrays) -> bool:

@@ -25,7 +25,8 @@ import numpy as np
 
 from .kernels import fused as _k
 from .errors import FieldError, FlowseqError, ParticleInputError
-from .force import _accepts_keyword, as_source
+from .particles import as_points
+from .source import as_source, pack_frames
 from .time_interp import as_time
 
 __all__ = ["sample", "Sampler"]
@@ -66,35 +67,16 @@ class Sampler:
         self._shape = np.array(g.shape, dtype=np.int64)
         self._tol = 1e-9 * np.maximum(np.abs(g.hi - g.lo), 1.0)
         self._steady = None
-        self._pass_npoints = _accepts_keyword(self.source.frames_at, "npoints")
         if not self.source.is_transient:
-            self._steady = self._prepare(self.source.frames_at(None, [self.name]))
+            self._steady = self._prepare(self.source.frames_at(None, [self.name], npoints=None))
 
-    def _prepare(self, frames):
-        if not isinstance(frames, (list, tuple)) or not 1 <= len(frames) <= 4:
-            raise FieldError(f"a field source must give 1 to 4 frames (weight, arrays), got {frames!r:.80}")
-        arrays, weights = [], []
-        for k, (w, d) in enumerate(frames):
-            a = d[self.name]
-            if not isinstance(a, np.ndarray) or a.shape[:3] != self.grid.shape or a.ndim not in (3, 4):
-                raise FieldError(
-                    f"frame {k} of the field source: {self.name!r} has shape {getattr(a, 'shape', None)}, "
-                    f"expected {self.grid.shape} or {self.grid.shape + (3,)}"
-                )
-            ncomp = 1 if a.ndim == 3 else a.shape[3]
-            flat = np.ascontiguousarray(a).reshape(-1, ncomp).view()
-            flat.flags.writeable = False
-            arrays.append(flat)
-            weights.append(float(w))
-        if len({(a.dtype, a.shape) for a in arrays}) > 1 or arrays[0].dtype not in (np.float32, np.float64):
-            arrays = [a.astype(np.float64) for a in arrays]
-            for a in arrays:
-                a.flags.writeable = False
-        n = len(arrays)
-        fr = tuple(arrays[k] if k < n else arrays[0] for k in range(4))
-        tw = np.zeros(4)
-        tw[:n] = weights
-        return fr, tw, n, frames[0][1][self.name].ndim == 3
+    def _prepare(self, terms):
+        fr = pack_frames(terms, self.grid, [self.name])
+        arrays = fr.arrays[self.name]
+        scalar = arrays[0].ndim == 1
+        if scalar:
+            arrays = tuple(a.reshape(-1, 1) for a in arrays)
+        return arrays, fr.weights, fr.n, scalar
 
     def __call__(self, points, time=None) -> np.ndarray:
         """Values at ``points`` ((N, 3) or a single (3,) point) [units of the variable].
@@ -117,11 +99,7 @@ class Sampler:
             if time is None:
                 raise FlowseqError("a FlowSequence needs a time: pass time=... to sample()")
             t = as_time(time)
-            if self._pass_npoints:
-                frames = self.source.frames_at(t, [self.name], npoints=pts.shape[0])
-            else:
-                frames = self.source.frames_at(t, [self.name])
-            fr, tw, nf, scalar = self._prepare(frames)
+            fr, tw, nf, scalar = self._prepare(self.source.frames_at(t, [self.name], npoints=pts.shape[0]))
         out = np.empty((pts.shape[0], fr[0].shape[1]))
         if pts.shape[0]:
             nbad, nout = _k.run(

@@ -10,7 +10,7 @@ rule of :mod:`flowseq.time_interp`.
 
 A :class:`FlowSequence` is also a *field source* for
 :class:`~flowseq.force.DragForce`: ``.grid``, ``.variables``,
-``.is_transient`` and ``.frames_at(time, names)``, which returns the
+``.is_transient`` and ``.frames_at(time, names, *, npoints)``, which returns the
 ``(weight, arrays)`` terms of the blend for the fused kernel.
 """
 

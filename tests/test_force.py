@@ -29,7 +29,7 @@ from flowseq import (
 )
 from flowseq.kernels import fused as K
 from flowseq.errors import FieldError, MeshCheckError, OutputExistsError, ParticleInputError, RegionError
-from flowseq.force import SteadySource
+from flowseq.source import SteadySource
 from flowseq.io.particles import read_particles, write_forces
 
 NU = 2e-4
@@ -402,13 +402,14 @@ class FrameSource:
 
     is_transient = True
     variables = ("U_fluid", "rho_fluid")
+    times = None  # the protocol's attribute; unused by DragForce
 
     def __init__(self, grid, datasets, weights):
         self.grid = grid
         self.datasets = datasets
         self.weights = weights
 
-    def frames_at(self, time, names):
+    def frames_at(self, time, names, *, npoints=None):
         return [(w, {n: ds[n].values for n in names}) for w, ds in zip(self.weights(time), self.datasets)]
 
 
@@ -451,7 +452,7 @@ def test_npoints_passed_to_sources_that_take_it(rng, grid, random_field, box):
     class Counting(FrameSource):
         def frames_at(self, time, names, *, npoints=None):
             seen.append(npoints)
-            return super().frames_at(time, names)
+            return super().frames_at(time, names, npoints=npoints)
 
     drag = DragForce(Counting(grid, [random_field], lambda t: (1.0,)), SchillerNaumann(NU, RHO), region=box)
     pos, vel, rad = particles(rng, 37)

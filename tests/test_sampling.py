@@ -188,16 +188,17 @@ def test_bin_value_mode(rng, grid, field):
 
 
 class TwoFrames:
-    """A minimal transient field source (the protocol of flowseq.force.SteadySource)."""
+    """A minimal transient field source (the protocol flowseq.source.FieldSource)."""
 
     is_transient = True
     variables = ("U_fluid", "rho_fluid")
+    times = np.array([0.0, 2.0])
 
     def __init__(self, grid, a, b):
         self.grid = grid
         self.a, self.b = a, b
 
-    def frames_at(self, time, names):
+    def frames_at(self, time, names, *, npoints=None):
         w = time / 2.0
         return [(1.0 - w, {n: self.a[n].values for n in names}), (w, {n: self.b[n].values for n in names})]
 
