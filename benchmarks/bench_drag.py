@@ -119,7 +119,7 @@ COLD_SCRIPT = textwrap.dedent(
     drag = flowseq.DragForce(field, flowseq.SchillerNaumann(2e-4, 1000.0), region=flowseq.Block(0, 1, 0, 1, 0, 1))
     rng = np.random.default_rng(0)
     out = {"import": t_import}
-    from flowseq.kernels.fused import PARALLEL_MIN
+    from flowseq.kernels._jit import PARALLEL_MIN
     for label, n in (("serial", 10), ("parallel", 2 * PARALLEL_MIN)):
         pos, vel, rad = rng.random((n, 3)), np.zeros((n, 3)), np.full(n, 1e-3)
         t0 = time.perf_counter(); drag.compute(pos, vel, rad); first = time.perf_counter() - t0

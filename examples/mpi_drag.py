@@ -2,18 +2,29 @@
 
 The field's grid is cut along x into one slab per rank.  Rank ``r`` owns
 the particles whose x falls in slab ``r`` and reads, with
-``flowseq.read_field(path, window=(lo, hi), halo=1)``, only the cells that
-cover its slab plus one cell around it -- enough for trilinear sampling at
-the slab's faces to see both neighbouring cell centres.  Each rank computes
-the drag on its own particles; rank 0 gathers the forces in the particles'
-original order and writes them.  The result equals a single-process
-computation on the whole field, bit for bit.
+``flowseq.read_field(path, window=(lo, hi), halo=1)`` (or
+``open_sequence(..., window=..., halo=...)`` for a transient field), only
+the cells that cover its slab plus one cell around it -- enough for
+trilinear sampling at the slab's faces to see both neighbouring cell
+centres.  Each rank builds a ``DragForce`` on its window with the *global*
+drag region (a window keeps its parent grid, so flowseq locates particles
+exactly as on the whole field) and computes the drag on its own particles;
+rank 0 gathers the forces in the particles' original order and writes them.
+The result equals a single-process computation on the whole field, bit for
+bit, for any grid spacing.
 
-Run::
+Run the demo on the bundled periodic vortex sample (it checks itself
+against one process and says where it wrote the forces)::
+
+    mpiexec -n 2 python examples/mpi_drag.py
+
+or on your own field::
 
     mpiexec -n 2 python examples/mpi_drag.py FIELD.nc PARTICLES.npz -o FORCES.npy \\
-        --viscosity 1e-6 --density 1000
+        --viscosity 1e-6 --density 1000 [--time T] [--periodic]
 
+``FIELD`` is a NetCDF/HDF5 field or a sequence (a ``.seq`` file, or a
+NetCDF/HDF5 file with a ``time`` dimension; then give ``--time``).
 ``PARTICLES.npz`` holds the arrays ``positions`` (N, 3), ``velocities``
 (N, 3) and ``radii`` (N,); ``FORCES.npy`` receives the (N, 3) forces.
 Without ``mpiexec`` it runs as a single rank.  The ``mpich`` wheel (a
@@ -33,7 +44,7 @@ import numpy as np
 import xarray as xr
 
 import flowseq
-from flowseq.errors import FlowseqError, ParticleInputError, RegionError
+from flowseq.errors import FlowseqError, ParticleInputError
 from flowseq.io._atomic import atomic_output, check_writable
 
 
@@ -102,15 +113,22 @@ def read_particles(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return arrays["positions"], arrays["velocities"], arrays["radii"]
 
 
-def field_grid_of(path: str | Path) -> flowseq.Grid:
-    """The grid of a NetCDF/HDF5 field file, from its header only.
+def field_grid_of(path: str | Path) -> tuple[flowseq.Grid, bool]:
+    """The grid of a field or sequence file, and whether it is transient, from its header only.
 
     flowseq's xarray engine opens these files lazily: no field data is read.
     """
     if not Path(path).exists():
         raise FlowseqError(f"{path}: no such field file")
     with xr.open_dataset(path, engine="flowseq") as ds:
-        return flowseq.Grid.from_dataset(ds)
+        return flowseq.Grid.from_dataset(ds), "time" in ds.dims
+
+
+def open_window(path: str | Path, window, halo: int, transient: bool, **sequence_options):
+    """The part of the field at ``path`` covering ``window`` plus ``halo`` cells: a Dataset or a FlowSequence."""
+    if transient:
+        return flowseq.open_sequence(path, window=window, halo=halo, **sequence_options)
+    return flowseq.read_field(path, window=window, halo=halo)
 
 
 def distributed_drag(
@@ -124,6 +142,8 @@ def distributed_drag(
     halo: int = 1,
     time: float | None = None,
     comm=None,
+    outside: str = "error",
+    periodic: bool = False,
     **drag_options,
 ) -> tuple[np.ndarray | None, dict]:
     """Drag on all particles, each rank working on its x slab of the field.
@@ -131,7 +151,7 @@ def distributed_drag(
     Parameters
     ----------
     field_path : path
-        NetCDF or HDF5 field file.
+        NetCDF or HDF5 field file, or a sequence (``.seq``, or NetCDF/HDF5 with a time dimension).
     positions, velocities : (N, 3) arrays
         [length], [length/time]; every rank passes the same particles and
         keeps those of its slab.
@@ -140,17 +160,22 @@ def distributed_drag(
     model : drag law
         E.g. ``flowseq.SchillerNaumann(fluid_viscosity=..., fluid_density=...)``.
     region : Block, Cylinder, Cone or Sphere, optional
-        Where particles get drag (it must fit the field's grid); default
-        the whole grid.
+        Where particles get drag, in global coordinates (it must fit the
+        field's whole grid); default the whole grid.
     halo : int
         Cells read around each slab (1 is what trilinear sampling needs).
     time : float, optional
-        Passed to ``DragForce.compute``.
+        Passed to ``DragForce.compute`` (needed for a sequence).
     comm : mpi4py communicator, optional
         Default ``MPI.COMM_WORLD``.
+    outside : {"error", "zero"}
+        What a particle in the region whose cells lie beyond the rank's
+        window (plus halo) gets: an error naming it, or zero force.
+    periodic : bool
+        Open a sequence as periodic in time.
     **drag_options
         Further ``DragForce`` keywords (``attenuate``, ``interpolate_run``,
-        ``check_mesh``, ``use_density_field``).
+        ``check_mesh``, ``use_density_field``, ``mrf``).
 
     Returns
     -------
@@ -158,37 +183,22 @@ def distributed_drag(
     info : dict
         This rank's ``rank``, number of ``particles``, the window's
         ``cells`` and the file's ``grid_cells``.
-
-    Notes
-    -----
-    A rank's ``DragForce`` covers its whole sub-grid; the region is then
-    applied as a mask (``region.contains``), which works for every region
-    shape, however the slabs cut it.
     """
     if comm is None:
         from mpi4py import MPI
 
         comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
-    grid = field_grid_of(field_path)
+    grid, transient = field_grid_of(field_path)
     if region is None:
         region = grid_block(grid)
-    elif not grid.contains_box(*region.bounds):
-        lo, hi = region.bounds
-        raise RegionError(
-            f"the region {region!r} reaches beyond the field's grid: its bounding box is "
-            f"{tuple(float(v) for v in lo)} .. {tuple(float(v) for v in hi)}, the grid covers "
-            f"{tuple(float(v) for v in grid.lo)} .. {tuple(float(v) for v in grid.hi)}; use a smaller region"
-        )
     edges = slab_edges(grid, size)
     mine = np.flatnonzero(slab_owner(positions[:, 0], edges) == rank)
-    lo, hi = slab_window(grid, edges, rank)
-    field = flowseq.read_field(field_path, window=(lo, hi), halo=halo)
-    sub = flowseq.Grid.from_dataset(field)
-    drag = flowseq.DragForce(field, model, region=grid_block(sub), **drag_options)
-    pos = positions[mine]
-    forces = drag.compute(pos, velocities[mine], radii[mine], time=time)
-    forces[~region.contains(pos)] = 0.0
+    options = {"periodic": periodic} if transient else {}
+    field = open_window(field_path, slab_window(grid, edges, rank), halo, transient, **options)
+    sub = field.grid if transient else flowseq.Grid.from_dataset(field)
+    drag = flowseq.DragForce(field, model, region=region, outside=outside, **drag_options)
+    forces = drag.compute(positions[mine], velocities[mine], radii[mine], time=time)
     info = {
         "rank": rank,
         "particles": int(mine.size),
@@ -204,13 +214,90 @@ def distributed_drag(
     return out, info
 
 
+# -- the demo on the bundled sample -------------------------------------------------
+
+#: the demo: the bundled periodic vortex sequence, 2000 sand grains, t = 0.3
+DEMO = {
+    "field": Path(__file__).resolve().parents[1] / "data_samples" / "vortex.seq",
+    "n_particles": 2000,
+    "time": 0.3,
+    "viscosity": 1.0e-6,
+    "density": 1000.0,
+    "seed": 2026,
+}
+
+
+def demo_particles(grid: flowseq.Grid, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` particles spread over ``grid`` (seeded), slow, with radii of 50-150 um."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(grid.lo, grid.hi, size=(n, 3))
+    vel = rng.normal(0.0, 0.01, size=(n, 3))
+    radii = rng.uniform(5e-5, 1.5e-4, size=n)
+    return pos, vel, radii
+
+
+def new_name(stem: str, suffix: str) -> Path:
+    """``stem + suffix`` in the current folder, or ``stem_1 + suffix``, ...: a name that does not exist yet."""
+    path = Path(stem + suffix)
+    k = 1
+    while path.exists():
+        path = Path(f"{stem}_{k}{suffix}")
+        k += 1
+    return path
+
+
+def run_demo(comm) -> int:
+    """Distributed drag on the bundled sample, checked against one process on rank 0; returns the exit status."""
+    cfg = DEMO
+    grid, _ = field_grid_of(cfg["field"])
+    pos, vel, radii = demo_particles(grid, cfg["n_particles"], cfg["seed"])
+    model = flowseq.SchillerNaumann(fluid_viscosity=cfg["viscosity"], fluid_density=cfg["density"])
+    forces, info = distributed_drag(cfg["field"], pos, vel, radii, model, time=cfg["time"], comm=comm, periodic=True)
+    infos = comm.gather(info, root=0)
+    if comm.Get_rank() != 0:
+        return 0
+    with flowseq.open_sequence(cfg["field"], periodic=True) as seq:
+        want = flowseq.DragForce(seq, model, region=grid_block(grid)).compute(pos, vel, radii, time=cfg["time"])
+    out = new_name("mpi_drag_forces", ".npy")
+    with atomic_output(out) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, forces)
+    for i in infos:
+        print(f"rank {i['rank']}: {i['particles']} particles, read {i['cells']} of {i['grid_cells']} cells", flush=True)
+    same = bool(np.array_equal(forces, want))
+    verdict = "equal the single-process result bit for bit" if same else "DIFFER from the single-process result"
+    print(
+        f"{comm.Get_size()} rank(s), {len(pos)} particles in the vortex sample at t = {cfg['time']:g}: the forces "
+        f"{verdict}; wrote {out.resolve()}",
+        flush=True,
+    )
+    return 0 if same else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("field", help="NetCDF/HDF5 field file")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv:
+        from mpi4py import MPI
+
+        comm = MPI.COMM_WORLD
+        share_cores(comm)
+        try:
+            return run_demo(comm)
+        except FlowseqError as exc:
+            _abort(comm, exc)
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0] + " With no arguments: a demo on the bundled sample."
+    )
+    parser.add_argument("field", help="NetCDF/HDF5 field file, or a sequence (.seq, or NetCDF/HDF5 with time)")
     parser.add_argument("particles", help=".npz with positions, velocities, radii")
     parser.add_argument("-o", "--output", required=True, help="forces (N, 3) as .npy, written by rank 0")
     parser.add_argument("--viscosity", type=float, required=True, help="kinematic fluid viscosity")
     parser.add_argument("--density", type=float, required=True, help="fluid density")
+    parser.add_argument(
+        "--outside", choices=("error", "zero"), default="error",
+        help="a particle in the region beyond its rank's window + halo: an error (default) or zero force",
+    )
+    parser.add_argument("--periodic", action="store_true", help="a sequence is periodic in time")
     parser.add_argument(
         "--region", type=float, nargs=6, metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
         help="block where particles get drag (default the whole grid)",
@@ -232,6 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         forces, info = distributed_drag(
             args.field, positions, velocities, radii, model,
             region=flowseq.Block(*args.region) if args.region else None, halo=args.halo, time=args.time, comm=comm,
+            outside=args.outside, periodic=args.periodic,
         )
         infos = comm.gather(info, root=0)
         if comm.Get_rank() == 0:
@@ -243,13 +331,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                     f"rank {i['rank']}: {i['particles']} particles, read {i['cells']} of {i['grid_cells']} cells",
                     flush=True,
                 )
+            print(f"wrote the forces of {len(positions)} particles to {Path(args.output).resolve()}", flush=True)
     except FlowseqError as exc:
-        print(f"mpi_drag.py (rank {comm.Get_rank()}): error: {exc}", file=sys.stderr, flush=True)
-        # give mpiexec a moment to forward the message: Abort kills every rank at once,
-        # and output still in flight can be lost with them
-        time.sleep(1.0)
-        comm.Abort(1)
+        _abort(comm, exc)
     return 0
+
+
+def _abort(comm, exc: BaseException) -> None:
+    """Print the error of this rank and stop every rank."""
+    print(f"mpi_drag.py (rank {comm.Get_rank()}): error: {exc}", file=sys.stderr, flush=True)
+    # give mpiexec a moment to forward the message: Abort kills every rank at once,
+    # and output still in flight can be lost with them
+    time.sleep(1.0)
+    comm.Abort(1)
 
 
 if __name__ == "__main__":

@@ -16,8 +16,8 @@ and ``fluid_density`` [mass/length^3]; both default to 0 as in the DEM command
 Reynolds number is ``Re = |U_rel| d / fluid_viscosity`` with ``d = 2 r``.
 
 A law is also a small integer ``kernel_code`` and a parameter vector
-``kernel_params`` for the numba kernels in :mod:`flowseq.kernels.fused`, which
-evaluate it through ``Cd * Re`` (:func:`flowseq.kernels.fused.cd_times_re`) so that
+``kernel_params`` for the numba kernels in :mod:`flowseq.kernels.laws`, which
+evaluate it through ``Cd * Re`` (:func:`flowseq.kernels.laws.cd_times_re`) so that
 zero relative velocity gives exactly zero force.  :func:`law_from_options`
 maps the DEM style names (``Schiller_Naumann``, ``const_Cd``) and flowseq's
 names to laws.
@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .kernels import fused as _k
+from .kernels import laws as _k
 from .errors import FlowseqError
 
 __all__ = [
@@ -79,7 +79,7 @@ class DragLaw:
     :attr:`newton_cd` and the kernel code.
     """
 
-    #: integer code understood by :func:`flowseq.kernels.fused.cd_times_re`
+    #: integer code understood by :func:`flowseq.kernels.laws.cd_times_re`
     kernel_code: int = -1
     #: the name :func:`law_from_options` knows this law by
     name: str = ""

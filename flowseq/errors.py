@@ -19,6 +19,7 @@ __all__ = [
     "TimeRangeError",
     "ParticleInputError",
     "MeshCheckError",
+    "OutsideWindowError",
     "ScriptError",
     "FlowseqWarning",
 ]
@@ -70,6 +71,10 @@ class ParticleInputError(FlowseqError):
 
 class MeshCheckError(FlowseqError):
     """``check_mesh``: a particle is larger than the field's smallest bin."""
+
+
+class OutsideWindowError(FlowseqError):
+    """A particle in the drag region needs field cells that the field's window does not hold."""
 
 
 class ScriptError(FlowseqError):

@@ -8,7 +8,7 @@ This module holds
   same protocol for transient fields;
 - :class:`DragForce`, configuration checked once at construction, then one
   fused numba pass per call (region test, gather, trilinear or bin value,
-  time blend, MRF, drag law) — see :mod:`flowseq.kernels.fused`;
+  time blend, MRF, drag law) — see :mod:`flowseq.kernels.drag`;
 - :func:`read_particles` / :func:`write_forces`, the particle and force files
   of ``flowseq drag``, and :func:`~flowseq.drag.law_from_options`
   (re-exported from :mod:`flowseq.drag`).
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import sys
+from typing import Literal
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,15 +26,43 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .kernels import fused as _k
+from .kernels import args as _args
+from .kernels import drag as _kd
+from .kernels._jit import run
+from .kernels.mrf import MRF_ROW, mrf_row
 from .drag import DragLaw, law_from_options
-from .errors import FieldError, FlowseqError, FlowseqWarning, MeshCheckError, ParticleInputError, RegionError
+from .errors import (
+    FieldError,
+    FlowseqError,
+    FlowseqWarning,
+    MeshCheckError,
+    OutsideWindowError,
+    ParticleInputError,
+    RegionError,
+)
 from .field import DENSITY, VELOCITY, field_grid
-from .time_interp import as_time
+from .time_interp import as_time, check_option
 from .grid import Grid
-from .particles import as_points, check_out, particle_arrays
+from .particles import as_points, check_out, fmt_point, particle_arrays
 from .source import Frames, as_source, pack_frames
 from .regions import Region
+from .status import (
+    ERROR_ORDER,
+    MESH_CHECK,
+    N_CODES,
+    NEGATIVE_RADIUS,
+    NONFINITE,
+    OUTSIDE_WINDOW,
+    STATUS_DTYPE,
+    first_error,
+)
+
+# the per-call flag slots of the kernels' parameter vector (flowseq.kernels.args)
+_WANT_FLUID = 44  # drag pass: also write the fluid velocity
+_WANT_RHO = 43  # fluid pass: also sample the density
+
+#: what happens to a particle in the region whose cells lie outside the field's window
+Outside = Literal["error", "zero"]
 
 __all__ = ["DragForce"]
 
@@ -63,7 +92,7 @@ def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
 # ==========================================================================
 # DragForce
 
-_NO_MRF = np.zeros((0, _k.MRF_ROW))
+_NO_MRF = np.zeros((0, MRF_ROW))
 _NO_FLUID = np.zeros((1, 3))  # the kernel's fluid output when none is asked for
 _NO_RHO = {np.dtype(t): np.zeros(1, dtype=t) for t in (np.float32, np.float64)}  # the density slot without a density field
 
@@ -137,11 +166,12 @@ class DragForce:
         check_mesh: bool = False,
         use_density_field: bool = False,
         mrf=None,
+        outside: Outside = "error",
     ):
         self._args = (field, model)
         self._options = dict(
             region=region, attenuate=attenuate, interpolate_run=interpolate_run, check_mesh=check_mesh,
-            use_density_field=use_density_field, mrf=mrf,
+            use_density_field=use_density_field, mrf=mrf, outside=outside,
         )
         self.source = as_source(field)
         grid: Grid = self.source.grid
@@ -154,8 +184,9 @@ class DragForce:
         self.model = model
         if not isinstance(region, Region):
             raise RegionError(f"region must be a Block, Cylinder, Cone or Sphere, got {type(region).__name__}")
-        _check_in_grid("region", region, grid)
+        _check_in_grid("region", region, grid.root)
         self.region = region
+        self.outside = check_option("outside", outside, Outside)
         try:
             att = float(attenuate)
         except (TypeError, ValueError):
@@ -183,13 +214,14 @@ class DragForce:
         self.mrf = _mrf_list(mrf, grid)
         self._names = (VELOCITY, DENSITY) if self.use_density_field else (VELOCITY,)
         # everything the kernels need, built once
-        self._geom = np.concatenate([grid.lo, grid.spacing]).astype(np.float64)
-        self._shape = np.array(grid.shape, dtype=np.int64)
-        self._rcode = int(region.kernel_code)
-        self._rprm = np.ascontiguousarray(region.kernel_params, dtype=np.float64).reshape(1, 8)
-        self._lcode = int(model.kernel_code)
-        self._lprm = np.ascontiguousarray(model.kernel_params, dtype=np.float64)
-        self._phys = np.array([model.fluid_viscosity, model.fluid_density, att, float(np.min(grid.spacing))])
+        self._hmin = float(np.min(grid.spacing))
+        geom = grid.kernel_geometry()
+        rg = (int(region.kernel_code), region.kernel_params)
+        law = (int(model.kernel_code), model.kernel_params)
+        phys = (float(model.fluid_viscosity), float(model.fluid_density), att, self._hmin)
+        base = (self.interpolate_run, self.use_density_field)
+        self._drag_params = _args.pack(geom, rg, law, phys, base + (self.check_mesh,))
+        self._fluid_params = _args.pack(geom, rg, law, phys, base)
         self._frames: Frames | None = None
         if not self.source.is_transient:
             self._frames = self._pack(self.source.frames_at(None, self._names, npoints=None))
@@ -235,13 +267,11 @@ class DragForce:
             return _NO_MRF
         if time is None:
             raise FlowseqError("an MRF region rotates with time: pass time=... to compute() / fluid_velocity()")
-        return np.stack([_k.mrf_row(m.region, m.angular_velocity, m.velocity == "relative", time) for m in self.mrf])
+        return np.stack([mrf_row(m.region, m.angular_velocity, m.velocity == "relative", time) for m in self.mrf])
 
-    @staticmethod
-    def _check_time(time):
-        return as_time(time)
-
-    def compute(self, positions, velocities, radii, time=None, out=None, fluid_out=None) -> np.ndarray:
+    def compute(
+        self, positions, velocities, radii, time=None, out=None, fluid_out=None, status=None
+    ) -> np.ndarray:
         """Drag force on each particle.
 
         Parameters
@@ -263,6 +293,10 @@ class DragForce:
             Also fill this with the fluid velocity the drag used (what
             :meth:`fluid_velocity` returns: zero outside the region), in the
             same pass.
+        status : (N,) int8 ndarray, optional
+            Filled with each particle's :class:`~flowseq.status.StatusCode`
+            (``OK``, ``OUTSIDE_REGION``, ``OUTSIDE_WINDOW`` with
+            ``outside="zero"``, ...), also when an error is raised.
 
         Returns
         -------
@@ -277,6 +311,9 @@ class DragForce:
         MeshCheckError
             ``check_mesh=True`` and a particle in the region is larger than
             the smallest bin.
+        OutsideWindowError
+            A particle in the region needs cells outside the field's window
+            (plus halo), with ``outside="error"``.
         """
         if _has_dask(positions, velocities, radii):
             if fluid_out is not None:
@@ -290,63 +327,78 @@ class DragForce:
         fluid = _NO_FLUID if fluid_out is None else check_out(fluid_out, n, "fluid_out")
         if fluid_out is not None and np.shares_memory(fluid, out):
             raise FlowseqError("fluid_out and out must be different arrays")
-        t = self._check_time(time)
+        status = _check_status(status, n)
+        t = as_time(time)
         fr = self._frames_for(t, n)
         mrf = self._mrf_rows(t)
         if n == 0:
             return out
-        args = (
-            pos, vel, rad, fr.arrays[VELOCITY], fr.arrays[DENSITY], fr.weights, fr.n, self._geom, self._shape, self._rcode, self._rprm,
-            self._lcode, self._lprm, self._phys, self.interpolate_run, self.use_density_field, self.check_mesh, mrf, out,
-            fluid, fluid_out is not None,
-        )
-        nbad, nneg, nmesh = _k.run(_k.drag_serial, _k.drag_parallel, n, *args)
-        if nbad or nneg or nmesh:
-            self._raise_particle_error(pos, vel, rad, nbad, nneg, nmesh)
+        params = _args.set_weights(self._drag_params, fr.weights, fr.n)
+        params[_WANT_FLUID] = 1.0 if fluid_out is not None else 0.0
+        counts = run(_kd.drag, n, (pos, vel, rad), _kernel_frames(fr), params, mrf, (out, fluid, status))
+        nwin, nbad, nneg, nmesh = counts
+        if nwin or nbad or nneg or nmesh:
+            tally = np.zeros(N_CODES, dtype=np.int64)
+            tally[[OUTSIDE_WINDOW, NONFINITE, NEGATIVE_RADIUS, MESH_CHECK]] = counts
+            self._raise_status(tally, status, pos, vel, rad, t)
         return out
 
-    def _raise_particle_error(self, pos, vel, rad, nbad, nneg, nmesh):
-        if nbad:
-            i, name, value = _first_nonfinite(positions=pos, velocities=vel, radii=rad)
+    def _raise_status(self, tally, status, pos, vel=None, rad=None, time=None) -> None:
+        """The error of the first bad particle, from the kernel's status codes (or nothing, for ``outside="zero"``)."""
+        errors = [c for c in ERROR_ORDER if not (c == OUTSIDE_WINDOW and self.outside == "zero")]
+        found = first_error(tally, status, errors)
+        if found is None:
+            return
+        code, i, count = found
+        if code == NONFINITE:
+            arrays = {"positions": pos} if vel is None else {"positions": pos, "velocities": vel, "radii": rad}
+            _, name, value = _first_nonfinite(**{k: v[i : i + 1] for k, v in arrays.items()})
+            more = f" ({count} particle(s) affected)" if vel is not None else ""
+            what = "positions, velocities and radii" if vel is not None else "positions"
             raise ParticleInputError(
-                f"particle {i}: {name} has the non-finite value {value!r} ({nbad} particle(s) affected); "
-                "positions, velocities and radii must be finite"
+                f"particle {i}: {name} has the non-finite value {value!r}{more}; {what} must be finite"
             )
-        if nneg:
-            i = int(np.flatnonzero(rad < 0)[0])
-            raise ParticleInputError(f"particle {i}: radius {float(rad[i])!r} is negative ({nneg} particle(s)); radii must be >= 0")
-        hmin = float(self._phys[3])
-        big = np.flatnonzero((2.0 * rad.astype(np.float64) > hmin) & self.region.contains(pos))
-        i = int(big[0]) if big.size else -1
-        d = float(2.0 * rad[i]) if big.size else float("nan")
+        if code == NEGATIVE_RADIUS:
+            raise ParticleInputError(
+                f"particle {i}: radius {float(rad[i])!r} is negative ({count} particle(s)); radii must be >= 0"
+            )
+        if code == OUTSIDE_WINDOW:
+            g = self.grid
+            when = f" at t={time:g}" if time is not None else ""
+            raise OutsideWindowError(
+                f"particle {i} at {fmt_point(pos[i])}{when} is inside the drag region but outside the field's window "
+                f"{fmt_point(g.lo)} .. {fmt_point(g.hi)} (cells {g.offset} + {g.shape} of the whole grid; "
+                f"{count} particle(s)); read a window (plus halo) that covers this rank's particles, or pass "
+                f"outside='zero' to give such particles zero force"
+            )
+        hmin = self._hmin
+        d = float(2.0 * rad[i])
         raise MeshCheckError(
             f"check_mesh: particle {i} in the region has diameter {d:.6g}, larger than the smallest bin size "
-            f"{hmin:.6g} of the field's grid ({nmesh} particle(s) too large); use a coarser grid, "
+            f"{hmin:.6g} of the field's grid ({count} particle(s) too large); use a coarser grid, "
             "smaller particles, or check_mesh=False"
         )
 
-    def _fluid(self, positions, time, want_rho: bool):
+    def _fluid(self, positions, time, want_rho: bool, status=None):
         pos = as_points("positions", positions)
         n = pos.shape[0]
-        t = self._check_time(time)
+        status = _check_status(status, n)
+        t = as_time(time)
         fr = self._frames_for(t, n)
         mrf = self._mrf_rows(t)
         out_u = np.empty((n, 3))
         out_rho = np.empty(n if want_rho else 1)
         if n:
-            nbad = _k.run(
-                _k.fluid_serial,
-                _k.fluid_parallel,
-                n,
-                pos, fr.arrays[VELOCITY], fr.arrays[DENSITY], fr.weights, fr.n, self._geom, self._shape, self._rcode, self._rprm,
-                float(self._phys[1]), self.interpolate_run, self.use_density_field, want_rho, mrf, out_u, out_rho,
-            )
-            if nbad:
-                i, name, value = _first_nonfinite(positions=pos)
-                raise ParticleInputError(f"particle {i}: {name} has the non-finite value {value!r}; positions must be finite")
+            params = _args.set_weights(self._fluid_params, fr.weights, fr.n)
+            params[_WANT_RHO] = 1.0 if want_rho else 0.0
+            nwin, nbad = run(_kd.fluid, n, pos, _kernel_frames(fr), params, mrf, out_u, out_rho, status)
+            if nwin or nbad:
+                tally = np.zeros(N_CODES, dtype=np.int64)
+                tally[[OUTSIDE_WINDOW, NONFINITE]] = nwin, nbad
+                self._raise_status(tally, status, pos, time=t)
         return out_u, out_rho
 
-    def fluid_velocity(self, positions, time=None) -> np.ndarray:
+    def fluid_velocity(self, positions, time=None, status=None) -> np.ndarray:
         """The fluid velocity the drag sees at each position.
 
         Parameters
@@ -354,6 +406,8 @@ class DragForce:
         positions : (N, 3) array_like
             [length].
         time : float, optional
+            As for :meth:`compute`.
+        status : (N,) int8 ndarray, optional
             As for :meth:`compute`.
 
         Returns
@@ -364,11 +418,28 @@ class DragForce:
             not see the fluid).  To sample the field anywhere on its grid use
             :func:`flowseq.sample`.
         """
-        return self._fluid(positions, time, False)[0]
+        return self._fluid(positions, time, False, status)[0]
 
-    def fluid_density(self, positions, time=None) -> np.ndarray:
+    def fluid_density(self, positions, time=None, status=None) -> np.ndarray:
         """The fluid density the drag uses at each position: (N,) [mass/length^3], 0 outside the region."""
-        return self._fluid(positions, time, True)[1]
+        return self._fluid(positions, time, True, status)[1]
+
+
+def _kernel_frames(fr: Frames) -> tuple:
+    """The drag kernels' frames group: the velocity frames and the density frames."""
+    return fr.arrays[VELOCITY], fr.arrays[DENSITY]
+
+
+def _check_status(status, n: int) -> np.ndarray:
+    """A caller's ``(n,)`` int8 status array, or a new one."""
+    if status is None:
+        return np.empty(n, dtype=STATUS_DTYPE)
+    if not isinstance(status, np.ndarray) or status.dtype != STATUS_DTYPE or status.shape != (n,):
+        got = f"{status.dtype} array of shape {status.shape}" if isinstance(status, np.ndarray) else type(status).__name__
+        raise FlowseqError(f"status must be an int8 array of shape ({n},), got {got}")
+    if not status.flags.c_contiguous or not status.flags.writeable:
+        raise FlowseqError("status must be a C-contiguous, writeable array (e.g. np.empty(N, dtype=np.int8))")
+    return status
 
 
 def _rebuild_drag(args: tuple, options: dict) -> DragForce:

@@ -4,6 +4,12 @@ A :class:`Grid` is an axis-aligned block ``lo..hi`` split into
 ``shape = (nx, ny, nz)`` equal cells.  The canonical cell order (files,
 coordinate lists, flattening) is x outermost, then y, then z innermost: C
 order of an array shaped ``(nx, ny, nz)``.
+
+A *window* (:meth:`Grid.subgrid`) is a block of whole cells of a grid that
+keeps its parent: the parent's origin and spacing and its own index offset.
+It locates points exactly as the whole grid does (the one rule of
+:mod:`flowseq.kernels.locate`), so a field on a window gives the same bits
+as the whole field wherever the window holds the cells a value needs.
 """
 
 from __future__ import annotations
@@ -70,7 +76,7 @@ class Grid:
         Number of cells along x, y, z.
     """
 
-    __slots__ = ("lo", "hi", "shape")
+    __slots__ = ("lo", "hi", "shape", "parent", "offset", "_geom")
 
     def __init__(self, lo, hi, shape):
         lo = _vec3("lo", lo)
@@ -89,12 +95,84 @@ class Grid:
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
         object.__setattr__(self, "shape", shp)
+        object.__setattr__(self, "parent", None)
+        object.__setattr__(self, "offset", (0, 0, 0))
+        object.__setattr__(self, "_geom", None)
 
     def __setattr__(self, name, value):
         raise AttributeError("Grid is immutable")
 
     def __reduce__(self):
-        return (Grid, (self.lo, self.hi, self.shape))
+        if self.parent is None:
+            return (Grid, (self.lo, self.hi, self.shape))
+        start = np.array(self.offset)
+        return (_window_of, (self.parent, tuple(start), tuple(start + np.array(self.shape))))
+
+    # -- windows -----------------------------------------------------------
+    @property
+    def root(self) -> Grid:
+        """The whole grid: the parent of a window, the grid itself otherwise."""
+        return self if self.parent is None else self.parent
+
+    @property
+    def is_window(self) -> bool:
+        """Whether this grid is a window of a larger one (see :meth:`subgrid`)."""
+        return self.parent is not None
+
+    def subgrid(self, start, stop) -> Grid:
+        """The cells ``start[a]..stop[a]-1`` of this grid as a window that keeps the whole grid.
+
+        Parameters
+        ----------
+        start, stop : 3 ints
+            Cell index ranges along x, y, z, in this grid's indices.
+
+        Returns
+        -------
+        Grid
+            The whole grid itself when the range covers it; otherwise a
+            window whose ``parent`` is the whole grid and whose ``offset`` is
+            its first cell's index in it.  Its ``lo``/``hi`` are the faces of
+            the first and last cells, computed from the whole grid's origin
+            and spacing (the whole grid's own faces where they coincide).
+        """
+        root = self.root
+        a = np.array(self.offset) + np.asarray(start, dtype=np.int64)
+        b = np.array(self.offset) + np.asarray(stop, dtype=np.int64)
+        big = np.array(root.shape)
+        if np.any(a < 0) or np.any(b > big) or np.any(b <= a):
+            raise GridError(
+                f"sub-grid cells {tuple(int(v) for v in start)}..{tuple(int(v) for v in stop)} do not lie "
+                f"within the grid's {self.shape} cells"
+            )
+        if np.all(a == 0) and np.all(b == big):
+            return root
+        h = root.spacing
+        lo = np.where(a == 0, root.lo, root.lo + a * h)
+        hi = np.where(b == big, root.hi, root.lo + b * h)
+        sub = Grid(lo, hi, tuple(int(v) for v in b - a))
+        object.__setattr__(sub, "parent", root)
+        object.__setattr__(sub, "offset", tuple(int(v) for v in a))
+        return sub
+
+    def kernel_geometry(self) -> tuple:
+        """The grid as the kernels see it: ``(origin, spacing, root_shape, offset, shape, root_hi)``.
+
+        See :mod:`flowseq.kernels.locate`: origin, spacing, shape and hi face
+        of the whole grid, then this grid's offset in it and its own shape.
+        """
+        if self._geom is None:
+            root = self.root
+            geom = (
+                tuple(float(v) for v in root.lo),
+                tuple(float(v) for v in root.spacing),
+                tuple(int(v) for v in root.shape),
+                tuple(int(v) for v in self.offset),
+                tuple(int(v) for v in self.shape),
+                tuple(float(v) for v in root.hi),
+            )
+            object.__setattr__(self, "_geom", geom)
+        return self._geom
 
     # -- construction ------------------------------------------------------
     @classmethod
@@ -155,6 +233,7 @@ class Grid:
         if all(k in attrs for k in ("grid_lo", "grid_hi", "grid_shape")):
             try:
                 grid = cls(attrs["grid_lo"], attrs["grid_hi"], np.asarray(attrs["grid_shape"]).tolist())
+                grid = _window_from_attrs(grid, attrs)
             except GridError as exc:
                 raise FieldError(f"dataset has invalid grid attributes: {exc}") from None
             centres, h = grid.centers(), grid.spacing
@@ -187,7 +266,9 @@ class Grid:
     # -- geometry ----------------------------------------------------------
     @property
     def spacing(self) -> np.ndarray:
-        """Cell size along x, y, z."""
+        """Cell size along x, y, z (a window's is its parent's, bit for bit)."""
+        if self.parent is not None:
+            return self.parent.spacing
         return (self.hi - self.lo) / np.array(self.shape)
 
     @property
@@ -195,9 +276,12 @@ class Grid:
         return math.prod(self.shape)
 
     def centers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Cell-centre coordinates along x, y, z: ``lo + (k + 0.5) * spacing``."""
-        h = self.spacing
-        return tuple(self.lo[a] + (np.arange(n) + 0.5) * h[a] for a, n in enumerate(self.shape))
+        """Cell-centre coordinates along x, y, z: ``lo + (k + 0.5) * spacing`` (a window's are its parent's)."""
+        root = self.root
+        h = root.spacing
+        return tuple(
+            root.lo[a] + (np.arange(off, off + n) + 0.5) * h[a] for a, (off, n) in enumerate(zip(self.offset, self.shape))
+        )
 
     def center_points(self) -> np.ndarray:
         """All cell centres as an ``(ncells, 3)`` array in canonical order."""
@@ -214,13 +298,13 @@ class Grid:
         The bin is ``floor((p - lo) / spacing)``; a point on the ``hi`` face
         belongs to the last bin.
         """
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        shape = np.array(self.shape)
-        idx = np.floor((p - self.lo) / self.spacing).astype(np.int64)
-        on_hi = p == self.hi
-        idx = np.where(on_hi, shape - 1, idx)
-        outside = np.any((idx < 0) | (idx >= shape) | ~np.isfinite(p), axis=1)
-        idx[outside] = -1
+        from .kernels import locate
+        from .kernels._jit import run
+
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        idx = np.empty(p.shape, dtype=np.int64)
+        if p.shape[0]:
+            run(locate.bin_points, p.shape[0], p, self.kernel_geometry(), idx)
         return idx
 
     def flat_indices(self, points) -> np.ndarray:
@@ -233,8 +317,8 @@ class Grid:
 
     def cell_center(self, flat_index: int) -> np.ndarray:
         """Centre of the cell with the given canonical flat index."""
-        ijk = np.unravel_index(int(flat_index), self.shape)
-        return self.lo + (np.array(ijk) + 0.5) * self.spacing
+        ijk = np.array(np.unravel_index(int(flat_index), self.shape)) + np.array(self.offset)
+        return self.root.lo + (ijk + 0.5) * self.spacing
 
     def contains_box(self, lo, hi) -> bool:
         """Whether the box ``lo..hi`` lies within the grid (with rounding slack)."""
@@ -245,20 +329,32 @@ class Grid:
 
     # -- attributes --------------------------------------------------------
     def to_attrs(self) -> dict:
-        """The dataset attributes that record this grid exactly."""
-        return {
+        """The dataset attributes that record this grid exactly (a window's parent and offset too)."""
+        attrs = {
             "grid_lo": self.lo.astype(np.float64).copy(),
             "grid_hi": self.hi.astype(np.float64).copy(),
             "grid_shape": np.array(self.shape, dtype=np.int64),
         }
+        if self.parent is not None:
+            attrs["grid_parent_lo"] = self.parent.lo.astype(np.float64).copy()
+            attrs["grid_parent_hi"] = self.parent.hi.astype(np.float64).copy()
+            attrs["grid_parent_shape"] = np.array(self.parent.shape, dtype=np.int64)
+            attrs["grid_offset"] = np.array(self.offset, dtype=np.int64)
+        return attrs
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Grid):
             return NotImplemented
-        return self.shape == other.shape and np.array_equal(self.lo, other.lo) and np.array_equal(self.hi, other.hi)
+        return (
+            self.shape == other.shape
+            and np.array_equal(self.lo, other.lo)
+            and np.array_equal(self.hi, other.hi)
+            and self.offset == other.offset
+            and self.parent == other.parent
+        )
 
     def __hash__(self) -> int:
-        return hash((self.shape, tuple(self.lo), tuple(self.hi)))
+        return hash((self.shape, tuple(self.lo), tuple(self.hi), self.offset))
 
     def isclose(self, other: Grid, rtol: float = 1e-9) -> bool:
         """Same shape, and corners equal to a relative tolerance of the extent."""
@@ -268,6 +364,11 @@ class Grid:
         return bool(np.all(np.abs(self.lo - other.lo) <= rtol * ext) and np.all(np.abs(self.hi - other.hi) <= rtol * ext))
 
     def __repr__(self) -> str:
+        if self.parent is not None:
+            return (
+                f"Grid(lo={self.lo.tolist()}, hi={self.hi.tolist()}, shape={self.shape}, "
+                f"window at offset {self.offset} of {self.parent!r})"
+            )
         return f"Grid(lo={self.lo.tolist()}, hi={self.hi.tolist()}, shape={self.shape})"
 
     def describe(self) -> str:
@@ -276,7 +377,32 @@ class Grid:
         return (
             f"{self.shape[0]} x {self.shape[1]} x {self.shape[2]} cells ({self.ncells}), "
             f"lo ({_fmt_vec(self.lo)}), hi ({_fmt_vec(self.hi)}), spacing ({_fmt_vec(h)})"
+            + (f", a window at cell offset {self.offset} of {self.parent.shape} cells" if self.parent is not None else "")
         )
+
+
+_PARENT_ATTRS = ("grid_parent_lo", "grid_parent_hi", "grid_parent_shape", "grid_offset")
+
+
+def _window_from_attrs(grid: Grid, attrs) -> Grid:
+    """``grid`` as the window its ``grid_parent_*``/``grid_offset`` attributes describe (itself without them)."""
+    if not all(k in attrs for k in _PARENT_ATTRS):
+        return grid
+    parent = Grid(attrs["grid_parent_lo"], attrs["grid_parent_hi"], np.asarray(attrs["grid_parent_shape"]).tolist())
+    start = np.asarray(attrs["grid_offset"], dtype=np.int64).reshape(-1)
+    if start.shape != (3,):
+        raise GridError(f"grid_offset must be 3 whole numbers, got {attrs['grid_offset']!r}")
+    window = parent.subgrid(start, start + np.array(grid.shape))
+    if not window.isclose(grid):
+        raise GridError(
+            f"grid_lo/grid_hi ({grid.lo.tolist()} .. {grid.hi.tolist()}) are not the faces of cells "
+            f"{start.tolist()} + {grid.shape} of the parent grid {parent!r}"
+        )
+    return window
+
+
+def _window_of(parent: Grid, start, stop) -> Grid:
+    return parent.subgrid(start, stop)
 
 
 def _snap(value: float, tol: float) -> float:

@@ -17,7 +17,7 @@ at ``x`` inside the region at time ``t``, with ``o`` a point on the axis and
 
 A density field is a scalar: only its sampling position is mapped.  The
 arithmetic is done per particle by the fused kernels, from the rows built by
-:func:`flowseq.kernels.fused.mrf_row` (the one packing of an MRF).
+:func:`flowseq.kernels.mrf.mrf_row` (the one packing of an MRF).
 """
 
 from __future__ import annotations
@@ -132,7 +132,8 @@ def check_mrfs(mrfs: Sequence[MRF], grid) -> None:
     ----------
     mrfs : sequence of MRF
     grid : Grid
-        The field's grid.
+        The field's grid; for a window, its whole grid is used (a decomposed
+        run's MRF regions are global).
 
     Raises
     ------
@@ -147,6 +148,7 @@ def check_mrfs(mrfs: Sequence[MRF], grid) -> None:
         and particles whose rotated position falls there sample the nearest
         value on the grid.
     """
+    grid = grid.root
     for i, a in enumerate(mrfs):
         for j in range(i + 1, len(mrfs)):
             at = _overlap_point(a.region, mrfs[j].region, grid)

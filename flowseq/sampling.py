@@ -14,7 +14,7 @@ N points, with the rules of SPEC §5:
 
 Points must lie within the grid (up to a rounding tolerance of ``1e-9`` of
 the extent); a point outside is an error naming it and the grid's bounds.
-The kernels are in :mod:`flowseq.kernels.fused`; the drag computation
+The kernel is :mod:`flowseq.kernels.sample`; the drag computation
 (:class:`flowseq.DragForce`) uses the same cell location and gather.
 """
 
@@ -23,8 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import fused as _k
-from .errors import FieldError, FlowseqError, ParticleInputError
+from .errors import FieldError, FlowseqError, OutsideWindowError, ParticleInputError
+from .kernels import args as _args
+from .kernels import sample as _ks
+from .kernels._jit import run
+from .status import N_CODES, NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error
 from .particles import as_points
 from .source import as_source, pack_frames
 from .time_interp import as_time
@@ -62,10 +65,9 @@ class Sampler:
                 f"the field has no variable {self.name!r}; it has {', '.join(sorted(map(str, self.source.variables))) or 'none'}"
             )
         self.interpolate_run = bool(interpolate_run)
-        g = self.grid
-        self._geom = np.concatenate([g.lo, g.spacing]).astype(np.float64)
-        self._shape = np.array(g.shape, dtype=np.int64)
-        self._tol = 1e-9 * np.maximum(np.abs(g.hi - g.lo), 1.0)
+        root = self.grid.root
+        tol = tuple(float(v) for v in 1e-9 * np.maximum(np.abs(root.hi - root.lo), 1.0))
+        self._params = _args.pack(self.grid.kernel_geometry(), phys=tol, flags=(self.interpolate_run,))
         self._steady = None
         if not self.source.is_transient:
             self._steady = self._prepare(self.source.frames_at(None, [self.name], npoints=None))
@@ -77,6 +79,24 @@ class Sampler:
         if scalar:
             arrays = tuple(a.reshape(-1, 1) for a in arrays)
         return arrays, fr.weights, fr.n, scalar
+
+    def _raise_status(self, status, pts, nbad: int, nout: int, nwin: int) -> None:
+        tally = np.zeros(N_CODES, dtype=np.int64)
+        tally[[NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW]] = nbad, nout, nwin
+        code, i, count = first_error(tally, status)
+        if code == NONFINITE:
+            raise ParticleInputError(f"point {i} ({_fmt(pts[i])}) has a non-finite coordinate; points must be finite")
+        g = self.grid
+        if code == OUTSIDE_GRID:
+            root = g.root
+            raise ParticleInputError(
+                f"point {i} ({_fmt(pts[i])}) lies outside the grid, which covers ({_fmt(root.lo)}) .. ({_fmt(root.hi)}) "
+                f"({count} point(s) outside); sample only points within the grid"
+            )
+        raise OutsideWindowError(
+            f"point {i} ({_fmt(pts[i])}) needs cells outside the field's window ({_fmt(g.lo)}) .. ({_fmt(g.hi)}) "
+            f"(cells {g.offset} + {g.shape} of the whole grid; {count} point(s)); read a larger window or halo"
+        )
 
     def __call__(self, points, time=None) -> np.ndarray:
         """Values at ``points`` ((N, 3) or a single (3,) point) [units of the variable].
@@ -101,22 +121,13 @@ class Sampler:
             t = as_time(time)
             fr, tw, nf, scalar = self._prepare(self.source.frames_at(t, [self.name], npoints=pts.shape[0]))
         out = np.empty((pts.shape[0], fr[0].shape[1]))
-        if pts.shape[0]:
-            nbad, nout = _k.run(
-                _k.sample_serial, _k.sample_parallel, pts.shape[0],
-                pts, fr, tw, nf, self._geom, self._shape, self._tol, self.interpolate_run, out,
-            )
-            if nbad:
-                i = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-                raise ParticleInputError(f"point {i} ({_fmt(pts[i])}) has a non-finite coordinate; points must be finite")
-            if nout:
-                g = self.grid
-                outside = np.any((pts < g.lo - self._tol) | (pts > g.hi + self._tol), axis=1)
-                i = int(np.flatnonzero(outside)[0])
-                raise ParticleInputError(
-                    f"point {i} ({_fmt(pts[i])}) lies outside the grid, which covers ({_fmt(g.lo)}) .. ({_fmt(g.hi)}) "
-                    f"({nout} point(s) outside); sample only points within the grid"
-                )
+        n = pts.shape[0]
+        if n:
+            status = np.empty(n, dtype=STATUS_DTYPE)
+            params = _args.set_weights(self._params, tw, nf)
+            nbad, nout, nwin = run(_ks.sample, n, pts, fr, params, out, status)
+            if nbad or nout or nwin:
+                self._raise_status(status, pts, nbad, nout, nwin)
         if scalar:
             out = out[:, 0]
         return out[0] if single else out

@@ -104,8 +104,11 @@ def window_slices(grid: Grid, lo, hi, halo: int = 1) -> tuple[Grid, tuple[slice,
     Returns
     -------
     sub_grid : Grid
-        The grid of the selected cells: its ``lo``/``hi`` are the faces of
-        the first and last selected cells, its spacing that of ``grid``.
+        The grid of the selected cells, a window that keeps the whole grid
+        (:meth:`Grid.subgrid`: same origin and spacing, its index offset),
+        so that it locates points bit for bit as the whole grid does; its
+        ``lo``/``hi`` are the faces of the first and last selected cells.
+        The whole grid itself when the window covers it.
     slices : (slice, slice, slice)
         Index ranges along x, y, z into the full grid (step 1).
 
@@ -150,12 +153,7 @@ def window_slices(grid: Grid, lo, hi, halo: int = 1) -> tuple[Grid, tuple[slice,
         i1 = min(n, math.ceil(t1) + halo)
         starts.append(i0)
         stops.append(i1)
-    starts_a = np.array(starts)
-    stops_a = np.array(stops)
-    shape = np.array(grid.shape)
-    sub_lo = np.where(starts_a == 0, grid.lo, grid.lo + starts_a * h)
-    sub_hi = np.where(stops_a == shape, grid.hi, grid.lo + stops_a * h)
-    sub = Grid(sub_lo, sub_hi, tuple(int(b - a) for a, b in zip(starts, stops)))
+    sub = grid.subgrid(starts, stops)
     return sub, tuple(slice(int(a), int(b)) for a, b in zip(starts, stops))
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flowseq import ConstantCd, Dallavalle, DragLaw, FlowseqError, HaiderLevenspiel, SchillerNaumann, Stokes
-from flowseq.kernels import fused as K
+from flowseq.kernels import laws as K
 from flowseq.drag import law_from_options
 
 RE = np.array([1e-3, 0.1, 1.0, 10.0, 100.0, 500.0, 1000.0, 1e4, 1e5])
@@ -168,7 +168,7 @@ def test_newton_limit_and_zero(law, newton):
 def test_kernel_cd_times_re_matches_numpy(law):
     re = np.concatenate([[0.0], np.logspace(-6, 6, 50)])
     out = np.empty_like(re)
-    K._cd_times_re_array(law.kernel_code, law.kernel_params, re, out)
+    K.cd_times_re_array(law.kernel_code, law.kernel_params, re, out)
     np.testing.assert_allclose(out, law.cd_times_re(re), rtol=1e-13)
     np.testing.assert_allclose(out[1:] / re[1:], law.cd(re[1:]), rtol=1e-13)
 

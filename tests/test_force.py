@@ -27,7 +27,7 @@ from flowseq import (
     make_field,
     sample,
 )
-from flowseq.kernels import fused as K
+from flowseq.kernels import _jit as K
 from flowseq.errors import FieldError, MeshCheckError, OutputExistsError, ParticleInputError, RegionError
 from flowseq.source import SteadySource
 from flowseq.io.particles import read_particles, write_forces

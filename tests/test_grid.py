@@ -128,12 +128,16 @@ def test_coordinates_that_disagree_with_grid_attributes_are_an_error():
         Grid.from_dataset(ds)
 
 
-def test_reader_binning_agrees_with_grid_bin_indices(rng):
-    # the text reader's numba bin rule and Grid.bin_indices must agree bit for bit,
-    # on the faces between bins, the lo and hi faces, and just outside
-    from flowseq.io._binning import _cell_of
+def _reference_bins(g, pts):
+    """SPEC section 1 in plain numpy: floor((p - lo)/spacing), the hi face in the last bin, -1 outside."""
+    idx = np.floor((pts - g.lo) / g.spacing).astype(np.int64)
+    idx = np.where(pts == g.hi, np.array(g.shape) - 1, idx)
+    outside = np.any((idx < 0) | (idx >= np.array(g.shape)), axis=1)
+    idx[outside] = -1
+    return idx
 
-    g = Grid.from_bounds([0.1, -0.3, 1e-3], [0.7, 0.9, 0.2], 0.013)
+
+def _face_points(rng, g):
     faces = [g.lo[a] + np.arange(n + 1) * g.spacing[a] for a, n in enumerate(g.shape)]
     pts = []
     for a in range(3):
@@ -142,8 +146,52 @@ def test_reader_binning_agrees_with_grid_bin_indices(rng):
             p = g.lo + rng.random(3) * (g.hi - g.lo)
             p[a] = v
             pts.append(p)
-    pts = np.array(pts + list(g.lo + rng.random((500, 3)) * (g.hi - g.lo) * 1.1 - 0.05 * (g.hi - g.lo)))
-    expected = g.flat_indices(pts)
-    got = np.array([_cell_of(pts, r, g.lo, g.hi, g.spacing, *g.shape) for r in range(len(pts))])
+    return np.array(pts + list(g.lo + rng.random((500, 3)) * (g.hi - g.lo) * 1.1 - 0.05 * (g.hi - g.lo)))
+
+
+def test_reader_binning_agrees_with_grid_bin_indices(rng):
+    # the one bin rule (flowseq.kernels.locate), as Grid.bin_indices and the text reader's kernel
+    # use it, against SPEC section 1 written out in numpy: on the faces between bins, the lo and
+    # hi faces, and just outside
+    from flowseq.kernels.locate import cell_of
+
+    g = Grid.from_bounds([0.1, -0.3, 1e-3], [0.7, 0.9, 0.2], 0.013)
+    pts = _face_points(rng, g)
+    ref = _reference_bins(g, pts)
+    np.testing.assert_array_equal(g.bin_indices(pts), ref)
+    nx, ny, nz = g.shape
+    expected = np.where(ref[:, 0] < 0, -1, (ref[:, 0] * ny + ref[:, 1]) * nz + ref[:, 2])
+    geom = g.kernel_geometry()
+    got = np.array([cell_of(p[0], p[1], p[2], geom) for p in pts])
     np.testing.assert_array_equal(got, expected)
     assert (expected == -1).any() and (expected >= 0).any()
+
+
+@pytest.mark.parametrize("h", [0.02, 0.1, 1 / 3, 0.0173])
+def test_window_bins_are_the_whole_grids_shifted(rng, h):
+    # a window locates a point as its whole grid does, then shifts by its offset
+    g = Grid.from_bounds([-0.31, 0.2, 1.0], [0.9, 1.7, 1.9], h)
+    start = np.array(g.shape) // 4
+    stop = np.maximum(start + 1, 3 * np.array(g.shape) // 4)
+    w = g.subgrid(start, stop)
+    assert w.parent == g and w.offset == tuple(start) and np.array_equal(w.spacing, g.spacing)
+    for a in range(3):
+        np.testing.assert_array_equal(w.centers()[a], g.centers()[a][start[a] : stop[a]])
+    pts = _face_points(rng, g)
+    whole = _reference_bins(g, pts)
+    local = whole - start
+    inside = (whole[:, 0] >= 0) & np.all((local >= 0) & (local < np.array(w.shape)), axis=1)
+    expected = np.where(inside[:, None], local, -1)
+    np.testing.assert_array_equal(w.bin_indices(pts), expected)
+    assert inside.any() and not inside.all()
+
+
+def test_window_attrs_round_trip():
+    g = Grid((0, 0, 0), (1, 2, 3), (10, 20, 30))
+    w = g.subgrid((2, 3, 4), (5, 9, 30))
+    ds = xr.Dataset(coords=dict(zip("xyz", w.centers())), attrs=w.to_attrs())
+    back = Grid.from_dataset(ds)
+    assert back == w and back.parent == g and back.offset == (2, 3, 4)
+    assert g.subgrid((0, 0, 0), g.shape) is g
+    with pytest.raises(GridError, match=r"sub-grid cells \(0, 0, 0\)..\(11, 1, 1\) do not lie within"):
+        g.subgrid((0, 0, 0), (11, 1, 1))

@@ -107,20 +107,42 @@ def test_two_ranks_equal_one_process_bit_for_bit(case, tmp_path):
 
 
 @needs_mpiexec
-def test_without_halo_the_cut_shows(case, tmp_path):
-    # halo 0: a particle in the half cell next to the cut no longer sees the
-    # centre beyond it, so its force changes; far from the cut nothing does
+def test_without_halo_the_cut_is_an_error_or_zero(case, tmp_path):
+    # halo 0: a particle in the half cell next to the cut needs the centre beyond it, which the
+    # rank did not read.  By default that is an error naming the particle; with --outside zero
+    # it gets zero force, and every other particle keeps the whole field's force bit for bit
     field_path, particles, pos, vel, radii, grid = case
     out = tmp_path / "forces.npy"
     proc = run_example(field_path, particles, "-o", out, "--viscosity", NU, "--density", RHO, "--halo", 0)
+    assert proc.returncode != 0
+    assert "is inside the drag region but outside the field's window" in proc.stderr
+    assert not out.exists()
+    proc = run_example(
+        field_path, particles, "-o", out, "--viscosity", NU, "--density", RHO, "--halo", 0, "--outside", "zero"
+    )
     assert proc.returncode == 0, proc.stderr
     forces = np.load(out)
     want = serial_forces(field_path, pos, vel, radii, grid)
     h = grid.spacing[0]
-    differs = np.any(forces != want, axis=1)
+    zeroed = np.all(forces == 0.0, axis=1)
     near_cut = np.abs(pos[:, 0] - 0.5) < h / 2
-    assert differs.any()
-    assert not differs[~near_cut].any()
+    assert zeroed.any() and not zeroed[~near_cut].any()
+    assert np.array_equal(forces[~zeroed], want[~zeroed])
+
+
+@needs_mpiexec
+def test_no_argument_demo_checks_itself(tmp_path):
+    # mpiexec -n 2 python examples/mpi_drag.py: the bundled periodic vortex sample (spacing 0.01),
+    # checked against one process by the example itself, forces written under a new name here
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    cmd = [MPIEXEC, "-n", "2", sys.executable, str(EXAMPLE)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stderr
+    assert "the forces equal the single-process result bit for bit" in proc.stdout
+    forces = np.load(tmp_path / "mpi_drag_forces.npy")
+    assert forces.shape == (2000, 3) and np.all(np.isfinite(forces)) and np.any(forces != 0.0)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0 and (tmp_path / "mpi_drag_forces_1.npy").exists()  # never overwrites
 
 
 def test_one_rank_in_process_equals_serial(case, example):

@@ -15,7 +15,7 @@ import pytest
 
 import flowseq
 from flowseq import MRF, Block, Cone, Cylinder, DragForce, FlowseqError, FlowseqWarning, Grid, SchillerNaumann, Sphere
-from flowseq.kernels.fused import PARALLEL_MIN
+from flowseq.kernels._jit import PARALLEL_MIN
 from flowseq.errors import RegionError
 
 NU = 2e-4

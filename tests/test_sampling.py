@@ -7,7 +7,7 @@ import pytest
 
 import flowseq
 from flowseq import FlowseqError, Grid, make_field, sample
-from flowseq.kernels import fused as K
+from flowseq.kernels import _jit as K
 from flowseq.errors import FieldError, ParticleInputError
 from flowseq.sampling import Sampler
 

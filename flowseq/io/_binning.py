@@ -13,7 +13,8 @@ per-cell counter, so reading needs the result plus one batch of memory:
   face neighbours by :func:`fill_from_neighbours`.
 * :func:`infer_lattice` — the grid whose cell centres are the points.
 
-The bin of a point follows :meth:`Grid.bin_indices` exactly.
+The bin of a point is the one rule of :mod:`flowseq.kernels.locate`, as in
+:meth:`Grid.bin_indices`; the kernels are in :mod:`flowseq.kernels.binning`.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ import warnings
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-from numba import njit
 
 from ..errors import FieldError, FieldFileError, FlowseqWarning
 from ..grid import Grid
+from ..kernels import binning as _kb
 
 __all__ = [
     "ExactBinner",
@@ -39,192 +40,6 @@ __all__ = [
     "run",
     "user_stacklevel",
 ]
-
-
-# -- kernels -------------------------------------------------------------------
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _axis_bin(p, lo, hi, h, n):
-    """``floor((p - lo) / h)``, ``n - 1`` on the ``hi`` face, -1 outside (as Grid.bin_indices)."""
-    t = np.floor((p - lo) / h)
-    if p == hi:
-        return n - 1
-    if t >= 0.0 and t < n:
-        return np.int64(t)
-    return -1
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _cell_of(vals, r, lo, hi, h, nx, ny, nz):
-    i = _axis_bin(vals[r, 0], lo[0], hi[0], h[0], nx)
-    j = _axis_bin(vals[r, 1], lo[1], hi[1], h[1], ny)
-    k = _axis_bin(vals[r, 2], lo[2], hi[2], h[2], nz)
-    if i < 0 or j < 0 or k < 0:
-        return -1
-    return (i * ny + j) * nz + k
-
-
-@njit(cache=True, nogil=True)
-def _bin_exact(vals, n, lo, hi, h, nx, ny, nz, counts, flat):
-    """Flat bin of each row; (status, row): 1 = row outside, 2 = row's bin already set."""
-    for r in range(n):
-        f = _cell_of(vals, r, lo, hi, h, nx, ny, nz)
-        if f < 0:
-            return 1, r
-        if counts[f] != 0:
-            return 2, r
-        counts[f] = 1
-        flat[r] = f
-    return 0, n
-
-
-@njit(cache=True, nogil=True)
-def _bin_count(vals, n, lo, hi, h, nx, ny, nz, counts, flat):
-    """Flat bin of each row (-1 outside), counting points per bin; returns the number outside."""
-    outside = 0
-    for r in range(n):
-        f = _cell_of(vals, r, lo, hi, h, nx, ny, nz)
-        flat[r] = f
-        if f < 0:
-            outside += 1
-        else:
-            counts[f] += 1
-    return outside
-
-
-@njit(cache=True, nogil=True)
-def _find_row_in_bin(vals, n, lo, hi, h, nx, ny, nz, target):
-    for r in range(n):
-        if _cell_of(vals, r, lo, hi, h, nx, ny, nz) == target:
-            return r
-    return -1
-
-
-@njit(cache=True, nogil=True)
-def _scatter(vals, n, flat, col0, out):
-    k = out.shape[1]
-    for r in range(n):
-        f = flat[r]
-        for c in range(k):
-            out[f, c] = vals[r, col0 + c]
-
-
-@njit(cache=True, nogil=True)
-def _scatter_add(vals, n, flat, col0, out):
-    k = out.shape[1]
-    for r in range(n):
-        f = flat[r]
-        if f >= 0:
-            for c in range(k):
-                out[f, c] += vals[r, col0 + c]
-
-
-@njit(cache=True, nogil=True)
-def _divide(out, counts):
-    k = out.shape[1]
-    for f in range(out.shape[0]):
-        if counts[f] > 1:
-            for c in range(k):
-                out[f, c] /= counts[f]
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _face_neighbours(f, nx, ny, nz, nb):
-    """Flat indices of the (up to 6) face neighbours of cell ``f`` into ``nb``; returns their count."""
-    i = f // (ny * nz)
-    j = (f // nz) % ny
-    kk = f % nz
-    m = 0
-    if i > 0:
-        nb[m] = f - ny * nz
-        m += 1
-    if i < nx - 1:
-        nb[m] = f + ny * nz
-        m += 1
-    if j > 0:
-        nb[m] = f - nz
-        m += 1
-    if j < ny - 1:
-        nb[m] = f + nz
-        m += 1
-    if kk > 0:
-        nb[m] = f - 1
-        m += 1
-    if kk < nz - 1:
-        nb[m] = f + 1
-        m += 1
-    return m
-
-
-@njit(cache=True, nogil=True)
-def _fill_passes(out, defined, nx, ny, nz):
-    """Fill undefined cells pass by pass from face neighbours defined before the pass.
-
-    ``out`` is ``(ncells, k)`` in canonical order, ``defined`` a uint8 mask.
-    Returns the number of passes.
-    """
-    ncells = nx * ny * nz
-    k = out.shape[1]
-    # state: 0 empty, 1 defined, 2 queued for the current or next pass
-    state = np.zeros(ncells, dtype=np.uint8)
-    for f in range(ncells):
-        if defined[f]:
-            state[f] = 1
-    front = np.empty(ncells, dtype=np.int64)
-    nxt = np.empty(ncells, dtype=np.int64)
-    nfront = 0
-    nb = np.empty(6, dtype=np.int64)
-    for f in range(ncells):
-        if state[f] == 0:
-            i = f // (ny * nz)
-            j = (f // nz) % ny
-            kk = f % nz
-            if (
-                (i > 0 and state[f - ny * nz] == 1)
-                or (i < nx - 1 and state[f + ny * nz] == 1)
-                or (j > 0 and state[f - nz] == 1)
-                or (j < ny - 1 and state[f + nz] == 1)
-                or (kk > 0 and state[f - 1] == 1)
-                or (kk < nz - 1 and state[f + 1] == 1)
-            ):
-                front[nfront] = f
-                nfront += 1
-    for q in range(nfront):
-        state[front[q]] = 2
-    passes = 0
-    acc = np.empty(k)
-    while nfront > 0:
-        passes += 1
-        for q in range(nfront):
-            f = front[q]
-            m = _face_neighbours(f, nx, ny, nz, nb)
-            cnt = 0
-            for c in range(k):
-                acc[c] = 0.0
-            for s in range(m):
-                g = nb[s]
-                if state[g] == 1:
-                    cnt += 1
-                    for c in range(k):
-                        acc[c] += out[g, c]
-            for c in range(k):
-                out[f, c] = acc[c] / cnt
-        for q in range(nfront):
-            state[front[q]] = 1
-        nnext = 0
-        for q in range(nfront):
-            f = front[q]
-            m = _face_neighbours(f, nx, ny, nz, nb)
-            for s in range(m):
-                g = nb[s]
-                if state[g] == 0:
-                    state[g] = 2
-                    nxt[nnext] = g
-                    nnext += 1
-        front, nxt = nxt, front
-        nfront = nnext
-    return passes
 
 
 # -- helpers -------------------------------------------------------------------
@@ -247,13 +62,8 @@ def _fmt_point(p) -> str:
     return "(" + ", ".join(f"{float(v):.9g}" for v in p) + ")"
 
 
-def _grid_args(grid: Grid):
-    return (
-        np.ascontiguousarray(grid.lo, dtype=np.float64),
-        np.ascontiguousarray(grid.hi, dtype=np.float64),
-        np.ascontiguousarray(grid.spacing, dtype=np.float64),
-        *grid.shape,
-    )
+def _grid_args(grid: Grid) -> tuple:
+    return (grid.kernel_geometry(),)
 
 
 def fill_from_neighbours(values: np.ndarray, defined: np.ndarray, shape: Sequence[int]) -> int:
@@ -282,7 +92,7 @@ def fill_from_neighbours(values: np.ndarray, defined: np.ndarray, shape: Sequenc
     """
     nx, ny, nz = (int(n) for n in shape)
     out = values.reshape(nx * ny * nz, -1)
-    return int(_fill_passes(out, np.ascontiguousarray(defined, dtype=np.uint8).ravel(), nx, ny, nz))
+    return int(_kb.fill_passes(out, np.ascontiguousarray(defined, dtype=np.uint8).ravel(), nx, ny, nz))
 
 
 # -- binners -------------------------------------------------------------------
@@ -343,7 +153,7 @@ class ExactBinner(_Binner):
     def add(self, vals: np.ndarray, lines: np.ndarray) -> None:
         n = vals.shape[0]
         flat = self._flat(n)
-        status, r = _bin_exact(vals, n, *self.args, self.counts, flat)
+        status, r = _kb.bin_exact(vals, n, *self.args, self.counts, flat)
         if status == 1:
             g = self.grid
             raise FieldFileError(
@@ -365,14 +175,14 @@ class ExactBinner(_Binner):
                 int(lines[r]),
             )
         for (_, col0, _), out in zip(self.layout, self.out):
-            _scatter(vals, n, flat, 3 + col0, out)
+            _kb.scatter(vals, n, flat, 3 + col0, out)
         self.npoints += n
 
     def _first_line_in(self, flat: int) -> int | None:
         if self.rescan is None:
             return None
         for vals, lines in self.rescan():
-            r = _find_row_in_bin(vals, vals.shape[0], *self.args, flat)
+            r = _kb.find_row_in_bin(vals, vals.shape[0], *self.args, flat)
             if r >= 0:
                 return int(lines[r])
         return None
@@ -415,13 +225,13 @@ class MeanBinner(_Binner):
     def add(self, vals: np.ndarray, lines: np.ndarray) -> None:
         n = vals.shape[0]
         flat = self._flat(n)
-        out = _bin_count(vals, n, *self.args, self.counts, flat)
+        out = _kb.bin_count(vals, n, *self.args, self.counts, flat)
         if out:
             self.data_lo = np.minimum(self.data_lo, vals[:, :3].min(axis=0))
             self.data_hi = np.maximum(self.data_hi, vals[:, :3].max(axis=0))
         self.outside += int(out)
         for (_, col0, _), arr in zip(self.layout, self.out):
-            _scatter_add(vals, n, flat, 3 + col0, arr)
+            _kb.scatter_add(vals, n, flat, 3 + col0, arr)
         self.npoints += n
 
     def finish(self) -> dict[str, np.ndarray]:
@@ -444,9 +254,9 @@ class MeanBinner(_Binner):
             )
         defined = (self.counts > 0).view(np.uint8)
         for arr in self.out:
-            _divide(arr, self.counts)
+            _kb.divide(arr, self.counts)
             if inside and not defined.all():
-                _fill_passes(arr, defined, *g.shape)
+                _kb.fill_passes(arr, defined, *g.shape)
         return self.arrays()
 
 

@@ -1,0 +1,155 @@
+"""The one cell-location rule: which cell (and which corners, with what weights) a point falls in.
+
+Every caller locates points here: ``Grid.bin_indices``, the text readers'
+binning and every sampling kernel.  A grid is described to the kernels by
+the tuple of :meth:`flowseq.grid.Grid.kernel_geometry`::
+
+    (origin, spacing, root_shape, offset, shape, root_hi)
+
+``origin``, ``spacing``, ``root_shape`` and ``root_hi`` are those of the
+*whole* grid; a window (a sub-grid that keeps its parent) adds its index
+``offset`` into the whole grid and its own ``shape``.  A point is located on
+the whole grid, with the whole grid's arithmetic, and only then shifted into
+the window; so a window gives bit-identical cells and weights to the whole
+grid, whatever the spacing.
+
+Along an axis with origin ``o``, spacing ``h`` and ``N`` cells:
+
+- the **bin** of ``p`` is ``floor((p - o)/h)``; a point on the ``hi`` face
+  belongs to the last bin (:func:`axis_bin`, -1 outside;
+  :func:`axis_bin_clamped` clamps to ``0..N-1`` for points already known
+  to be inside up to rounding);
+- the **trilinear** cell is ``i = floor(t)``, ``t = (p - o)/h - 0.5``, with
+  weight ``t - i`` on cell ``i + 1``; held at the outermost centre in the
+  half cells next to the faces and on an axis with one cell (:func:`axis_lerp`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ._jit import SCALAR, twins
+
+__all__ = ["axis_bin", "axis_bin_clamped", "axis_lerp", "locate", "cell_of", "bin_points"]
+
+
+@njit(**SCALAR)
+def axis_bin(p, o, h, hi, n):
+    """``floor((p - o)/h)``, ``n - 1`` on the ``hi`` face, -1 outside ``o..hi`` (NaN too)."""
+    if p == hi:
+        return n - 1
+    t = math.floor((p - o) / h)
+    if t >= 0.0 and t < n:
+        return int(t)
+    return -1
+
+
+@njit(**SCALAR)
+def axis_bin_clamped(p, o, h, n):
+    """The bin of :func:`axis_bin` clamped to ``0..n-1`` (NaN gives 0)."""
+    t = (p - o) / h
+    if not t > 0.0:
+        return 0
+    if not t < n - 1:
+        return n - 1
+    return int(math.floor(t))
+
+
+@njit(**SCALAR)
+def axis_lerp(p, o, h, n):
+    """Lower cell, step to the upper cell (0 or 1) and weight of the upper one along an axis.
+
+    Linear between cell centres ``o + (k + 0.5) h``; held at the outermost
+    centre in the half cells next to the faces (and beyond, for points within
+    the rounding tolerance of the grid) and on an axis with one cell.  Any
+    input, NaN and inf included, gives a valid cell.
+    """
+    t = (p - o) / h - 0.5
+    if n == 1 or not t > 0.0:
+        return 0, 0, 0.0
+    if not t < n - 1:
+        return n - 1, 0, 0.0
+    i = int(math.floor(t))
+    return i, 1, t - i
+
+
+@njit(**SCALAR)
+def locate(x, y, z, geom, interp):
+    """``(ok, base, ox, oy, oz, fx, fy, fz)``: the cell of a point in the local (window) arrays.
+
+    ``base`` is the flat index of the lower corner in the window, ``ox, oy,
+    oz`` the flat steps to the upper corners (0 where the weight is 0) and
+    ``fx, fy, fz`` the upper weights; in bin mode (``interp`` False) steps
+    and weights are 0.  ``ok`` is False when a cell the value needs lies
+    outside the window (never for a whole grid); the rest is then 0.
+    """
+    o = geom[0]
+    h = geom[1]
+    big = geom[2]
+    off = geom[3]
+    n = geom[4]
+    if interp:
+        ix, sx, fx = axis_lerp(x, o[0], h[0], big[0])
+        iy, sy, fy = axis_lerp(y, o[1], h[1], big[1])
+        iz, sz, fz = axis_lerp(z, o[2], h[2], big[2])
+    else:
+        ix, sx, fx = axis_bin_clamped(x, o[0], h[0], big[0]), 0, 0.0
+        iy, sy, fy = axis_bin_clamped(y, o[1], h[1], big[1]), 0, 0.0
+        iz, sz, fz = axis_bin_clamped(z, o[2], h[2], big[2]), 0, 0.0
+    ix -= off[0]
+    iy -= off[1]
+    iz -= off[2]
+    if not (ix >= 0 and iy >= 0 and iz >= 0 and ix + sx < n[0] and iy + sy < n[1] and iz + sz < n[2]):
+        return False, 0, 0, 0, 0, 0.0, 0.0, 0.0
+    ny = n[1]
+    nz = n[2]
+    return True, (ix * ny + iy) * nz + iz, sx * ny * nz, sy * nz, sz, fx, fy, fz
+
+
+@njit(**SCALAR)
+def cell_of(x, y, z, geom):
+    """Flat index of the bin holding ``(x, y, z)`` in the local (window) arrays, -1 outside (:func:`axis_bin`)."""
+    o = geom[0]
+    h = geom[1]
+    big = geom[2]
+    off = geom[3]
+    n = geom[4]
+    hi = geom[5]
+    i = axis_bin(x, o[0], h[0], hi[0], big[0]) - off[0]
+    j = axis_bin(y, o[1], h[1], hi[1], big[1]) - off[1]
+    k = axis_bin(z, o[2], h[2], hi[2], big[2]) - off[2]
+    if i < 0 or j < 0 or k < 0 or i >= n[0] or j >= n[1] or k >= n[2]:
+        return -1
+    return (i * n[1] + j) * n[2] + k
+
+
+def _bin_points(pts, geom, out):
+    """Local ``(i, j, k)`` bin of each point into ``out`` (N, 3) int64; ``-1`` on every axis outside."""
+    o = geom[0]
+    h = geom[1]
+    big = geom[2]
+    off = geom[3]
+    n = geom[4]
+    hi = geom[5]
+    for r in prange(pts.shape[0]):
+        x = np.float64(pts[r, 0])
+        y = np.float64(pts[r, 1])
+        z = np.float64(pts[r, 2])
+        i = axis_bin(x, o[0], h[0], hi[0], big[0]) - off[0]
+        j = axis_bin(y, o[1], h[1], hi[1], big[1]) - off[1]
+        k = axis_bin(z, o[2], h[2], hi[2], big[2]) - off[2]
+        if i < 0 or j < 0 or k < 0 or i >= n[0] or j >= n[1] or k >= n[2]:
+            i = -1
+            j = -1
+            k = -1
+        out[r, 0] = i
+        out[r, 1] = j
+        out[r, 2] = k
+
+
+#: (serial, parallel) kernels of :func:`_bin_points`
+bin_points = twins(_bin_points)
+
