@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from flowseq import Block
-from flowseq.track import sample_drag, seed_particles, track
+from flowseq.tracking import sample_drag, seed_particles, track
 
 
 def main(n: int = 100_000, steps: int = 20, dt: float = 0.005) -> None:

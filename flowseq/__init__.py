@@ -19,8 +19,7 @@ from .regions import Block, Cone, Cylinder, Sphere
 from .sampling import sample
 from .script import from_script, parse_script
 from .sequence import FlowSequence, open_sequence
-from .track import seed_particles, track
-from .trajectory import open_trajectories
+from .tracking import open_trajectories, seed_particles, track
 
 __version__ = "0.1.0"
 

@@ -315,7 +315,7 @@ def _cmd_drag(args) -> int:
 
 
 def _cmd_track(args) -> int:
-    from .track import run_sample
+    from .tracking import run_sample
 
     if args.field is None and args.script is None:
         changed = _changed_options(args, ignore=("quiet", "force"))
@@ -371,7 +371,7 @@ def _script_drag(args):
 def _track_configured(args) -> int:
     from .io.particles import read_particles
     from .regions import Block
-    from .track import seed_particles, track
+    from .tracking import seed_particles, track
 
     if args.t_end is None:
         raise _UserError("--t-end is required (and --dt)")

@@ -21,7 +21,7 @@ from scipy.optimize import brentq
 import flowseq
 from flowseq import Block, ConstantCd, DragForce, Grid, SchillerNaumann, Stokes, make_field, track
 from flowseq.errors import FlowseqError, OutputExistsError, ParticleInputError, TimeRangeError
-from flowseq.track import run_sample, sample_drag, sample_dir, seed_particles
+from flowseq.tracking import run_sample, sample_drag, sample_dir, seed_particles
 
 NU = 1e-6  # water [m^2/s]
 RHO_F = 1000.0  # [kg/m^3]

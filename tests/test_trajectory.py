@@ -12,7 +12,7 @@ import xarray as xr
 
 from flowseq import Block, DragForce, Grid, SchillerNaumann, make_field, track
 from flowseq.errors import FlowseqError, OutputExistsError
-from flowseq.trajectory import TrajectoryWriter, VTKSeriesWriter, open_trajectories, part_path
+from flowseq.tracking.outputs import TrajectoryWriter, VTKSeriesWriter, open_trajectories, part_path
 
 STATE = ("x", "y", "z", "vx", "vy", "vz")
 
@@ -162,7 +162,7 @@ def _read_vtp(path):
 def test_vtk_files_parse_and_hold_the_states(tmp_path, drag, particles, binary, monkeypatch):
     folder = tmp_path / "vtk"
     if not binary:
-        import flowseq.trajectory as tr
+        import flowseq.tracking.outputs as tr
 
         monkeypatch.setattr(tr.VTKSeriesWriter, "__init__", _ascii_init(tr.VTKSeriesWriter.__init__))
     ds = track(drag, *particles, 2500.0, t_end=0.05, dt=0.01, output_every=2, vtk=folder)
@@ -206,7 +206,7 @@ def test_plot_is_written(tmp_path, drag, particles):
 
 
 def test_plot_without_matplotlib_says_what_to_install(tmp_path, drag, particles, monkeypatch):
-    from flowseq.plot import plot_trajectories
+    from flowseq.tracking.plot import plot_trajectories
 
     ds = track(drag, *particles, 2500.0, t_end=0.02, dt=0.01)
     for mod in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
@@ -222,7 +222,7 @@ def test_plot_without_matplotlib_says_what_to_install(tmp_path, drag, particles,
 
 
 def test_plot_rejects_a_bad_plane(tmp_path, drag, particles):
-    from flowseq.plot import plot_trajectories
+    from flowseq.tracking.plot import plot_trajectories
 
     ds = track(drag, *particles, 2500.0, t_end=0.02, dt=0.01)
     with pytest.raises(FlowseqError, match="plane must be two different axes"):

@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .io.netcdf_ import NETCDF_LOCK
-from .errors import OutputExistsError
-from .io._atomic import atomic_output, check_writable
+from ..errors import OutputExistsError
+from ..io._atomic import atomic_output, check_writable
+from ..io.netcdf_ import NETCDF_LOCK
 
 __all__ = [
     "TrajectoryWriter",
@@ -97,7 +97,7 @@ def _variable_attrs(length_unit: str, time_unit: str) -> dict[str, dict[str, str
 
 
 def _global_attrs(extra: Mapping | None) -> dict:
-    from . import __version__
+    from .. import __version__
 
     attrs = {
         "Conventions": "CF-1.8",

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .errors import FlowseqError
+from ..errors import FlowseqError
 
 __all__ = ["plot_trajectories"]
 
@@ -71,7 +71,7 @@ def plot_trajectories(
     if len(plane) != 2 or any(a not in _AXES for a in plane) or plane[0] == plane[1]:
         raise FlowseqError(f"plane must be two different axes out of x, y, z such as 'xz', got {plane!r}")
     Figure, FigureCanvasAgg = _matplotlib()
-    from .io._atomic import atomic_output
+    from ..io._atomic import atomic_output
 
     ia, ib = _AXES.index(plane[0]), _AXES.index(plane[1])
     ic = 3 - ia - ib
@@ -89,29 +89,54 @@ def plot_trajectories(
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     if box is not None:
-        lo, hi = box
-        span = hi - lo
-        na = max(2, int(resolution))
-        nb = max(2, int(round(resolution * span[ib] / span[ia]))) if span[ia] > 0 else na
-        a = np.linspace(lo[ia], hi[ia], na)
-        b = np.linspace(lo[ib], hi[ib], nb)
-        A, B = np.meshgrid(a, b)  # (nb, na)
-        pts = np.empty((A.size, 3))
-        pts[:, ia] = A.ravel()
-        pts[:, ib] = B.ravel()
-        pts[:, ic] = 0.5 * (lo[ic] + hi[ic]) if offset is None else float(offset)
-        inside = np.asarray(drag.region.contains(pts), dtype=bool)
-        vel = np.full((A.size, 3), np.nan)
-        if inside.any():
-            vel[inside] = drag.fluid_velocity(pts[inside], time=time)
-        speed = np.sqrt((vel**2).sum(axis=1)).reshape(A.shape)
-        mesh = ax.pcolormesh(A, B, speed, shading="auto", cmap="Blues")
-        fig.colorbar(mesh, ax=ax, label="fluid speed", shrink=0.9)
-        ua, ub = vel[:, ia].reshape(A.shape), vel[:, ib].reshape(A.shape)
-        if np.isfinite(ua).any():
-            ax.streamplot(a, b, np.nan_to_num(ua), np.nan_to_num(ub), color="0.55", density=1.0, linewidth=0.5, arrowsize=0.6)
-        ax.set_xlim(lo[ia], hi[ia])
-        ax.set_ylim(lo[ib], hi[ib])
+        _draw_field(fig, ax, drag, box, (ia, ib, ic), resolution, offset, time)
+    n, coloured = _draw_paths(ax, trajectories, plane, max_trajectories)
+    ax.set_xlabel(plane[0])
+    ax.set_ylabel(plane[1])
+    ax.set_aspect("equal", adjustable="box")
+    if title is None:
+        title = f"{n} trajectories" + (" (colour: radius)" if coloured else "")
+        if time is not None and drag is not None:
+            title += f", fluid speed at t = {time:g}"
+    ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    with atomic_output(path, force=force) as tmp:
+        fig.savefig(tmp, format=fmt)
+    return path
+
+
+def _draw_field(fig, ax, drag, box, axes: tuple[int, int, int], resolution: int, offset: float | None, time) -> None:
+    """The fluid speed and streamlines in the slice ``axes[2] = offset`` of the region's bounding box."""
+    ia, ib, ic = axes
+    lo, hi = box
+    span = hi - lo
+    na = max(2, int(resolution))
+    nb = max(2, int(round(resolution * span[ib] / span[ia]))) if span[ia] > 0 else na
+    a = np.linspace(lo[ia], hi[ia], na)
+    b = np.linspace(lo[ib], hi[ib], nb)
+    A, B = np.meshgrid(a, b)  # (nb, na)
+    pts = np.empty((A.size, 3))
+    pts[:, ia] = A.ravel()
+    pts[:, ib] = B.ravel()
+    pts[:, ic] = 0.5 * (lo[ic] + hi[ic]) if offset is None else float(offset)
+    inside = np.asarray(drag.region.contains(pts), dtype=bool)
+    vel = np.full((A.size, 3), np.nan)
+    if inside.any():
+        vel[inside] = drag.fluid_velocity(pts[inside], time=time)
+    speed = np.sqrt((vel**2).sum(axis=1)).reshape(A.shape)
+    mesh = ax.pcolormesh(A, B, speed, shading="auto", cmap="Blues")
+    fig.colorbar(mesh, ax=ax, label="fluid speed", shrink=0.9)
+    ua, ub = vel[:, ia].reshape(A.shape), vel[:, ib].reshape(A.shape)
+    if np.isfinite(ua).any():
+        ax.streamplot(a, b, np.nan_to_num(ua), np.nan_to_num(ub), color="0.55", density=1.0, linewidth=0.5, arrowsize=0.6)
+    ax.set_xlim(lo[ia], hi[ia])
+    ax.set_ylim(lo[ib], hi[ib])
+
+
+def _draw_paths(ax, trajectories: xr.Dataset, plane: str, max_trajectories: int) -> tuple[int, bool]:
+    """The projected paths (coloured by radius when radii differ); returns their number and whether coloured."""
     pa = np.asarray(trajectories[plane[0]].transpose("trajectory", "obs").values)
     pb = np.asarray(trajectories[plane[1]].transpose("trajectory", "obs").values)
     n = pa.shape[0]
@@ -130,17 +155,4 @@ def plot_trajectories(
         ax.plot(pa[pick, 0], pb[pick, 0], "k.", ms=2, label="start")
         ax.plot(pa[pick, -1], pb[pick, -1], "o", mfc="none", mec="k", ms=3, mew=0.5, label="end")
         ax.legend(loc="upper right", fontsize=7)
-    ax.set_xlabel(plane[0])
-    ax.set_ylabel(plane[1])
-    ax.set_aspect("equal", adjustable="box")
-    if title is None:
-        title = f"{n} trajectories" + (" (colour: radius)" if colour is not None else "")
-        if time is not None and drag is not None:
-            title += f", fluid speed at t = {time:g}"
-    ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    fmt = path.suffix.lstrip(".").lower() or "png"
-    with atomic_output(path, force=force) as tmp:
-        fig.savefig(tmp, format=fmt)
-    return path
+    return n, colour is not None

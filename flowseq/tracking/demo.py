@@ -1,0 +1,174 @@
+"""The bundled sample: sand grains settling through a periodic flow of moving vortices.
+
+:func:`run_sample` is ``flowseq track`` with no arguments: it reads
+:func:`sample_drag` from the sample folder (:func:`sample_dir`), seeds
+:data:`SAMPLE_DEFAULTS` particles, tracks them and returns a summary
+(:mod:`flowseq.tracking.summary`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time as _time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import FlowseqError, OutputExistsError
+from .loop import track
+from .seed import seed_particles
+from .summary import summarise, summary_text
+
+if TYPE_CHECKING:
+    from ..force import DragForce
+
+__all__ = ["run_sample", "sample_dir", "sample_drag", "SAMPLE_DEFAULTS"]
+
+#: the default run of :func:`run_sample`
+SAMPLE_DEFAULTS = {
+    "n_particles": 200,
+    "radius": (40e-6, 160e-6),
+    "particle_density": 2500.0,
+    "seed_block": (0.02, 0.10, 0.02, 0.14, 0.07, 0.11),
+    "t_end": 4.0,
+    "dt": 0.005,
+    "output_every": 10,
+    "seed": 0,
+}
+
+
+def sample_dir() -> Path:
+    """The folder holding the bundled sample (``vortex.seq``, ``vortex.in``, ...).
+
+    Looked for in ``$FLOWSEQ_SAMPLE_DIR``, ``<package>/data_samples``,
+    ``<package>/../data_samples`` (a source checkout), ``./data_samples`` and
+    ``<prefix>/share/flowseq/data_samples``.
+    """
+    import sys
+
+    here = Path(__file__).resolve().parent.parent  # the flowseq package
+    candidates = []
+    if os.environ.get("FLOWSEQ_SAMPLE_DIR"):
+        candidates.append(Path(os.environ["FLOWSEQ_SAMPLE_DIR"]))
+    candidates += [
+        here / "data_samples",
+        here.parent / "data_samples",
+        Path.cwd() / "data_samples",
+        Path(sys.prefix) / "share" / "flowseq" / "data_samples",
+    ]
+    for c in candidates:
+        if (c / "vortex.seq").is_file():
+            return c
+    raise FlowseqError(
+        "the bundled sample was not found (looked in " + ", ".join(str(c) for c in candidates) + "); "
+        "run 'python data_samples/make_samples.py' in a flowseq checkout, or set FLOWSEQ_SAMPLE_DIR"
+    )
+
+
+def _new_name(out_dir: Path, base: str, suffixes: tuple[str, ...]) -> str:
+    """The first of ``base``, ``base_1``, ... with none of ``suffixes`` taken in ``out_dir``."""
+    for i in range(10_000):
+        name = base if i == 0 else f"{base}_{i}"
+        if not any((out_dir / (name + s)).exists() for s in suffixes):
+            return name
+    raise OutputExistsError(f"{out_dir} holds {base}, {base}_1 ... {base}_9999 already; clean it up or give name=")
+
+
+def sample_drag() -> DragForce:
+    """The DragForce of the bundled sample, read from its DEM script ``vortex.in``.
+
+    ``vortex.seq`` (periodic, 16 frames of moving vortices), Schiller–Naumann
+    drag in water, region = the whole grid.
+    """
+    from ..script import from_script
+
+    drags = from_script(sample_dir() / "vortex.in")
+    return drags["drag"]
+
+
+def run_sample(
+    out_dir: str | os.PathLike = ".",
+    name: str | None = None,
+    force: bool = False,
+    progress: bool = True,
+    *,
+    plot: bool | None = None,
+    **overrides,
+) -> dict:
+    """Run the bundled transient sample: sand grains settling through moving vortices.
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder for the outputs.
+    name : str, optional
+        Base name of the outputs (``NAME.nc``, ``NAME.png``).  By default the
+        first of ``flowseq_track_sample``, ``flowseq_track_sample_1``, ...
+        none of whose outputs exist, so nothing is ever overwritten.
+    force : bool
+        With an explicit ``name``: overwrite its outputs.
+    progress : bool
+        Show a progress bar.
+    plot : bool, optional
+        Draw ``NAME.png`` (default: when matplotlib is installed).
+    **overrides
+        Replace entries of :data:`SAMPLE_DEFAULTS` (``n_particles``,
+        ``t_end``, ``dt``, ...).
+
+    Returns
+    -------
+    dict
+        ``output``, ``plot`` (path or None), ``n_particles``, ``n_steps``,
+        ``n_obs``, ``t_end``, ``in_region`` (particles still suspended at
+        the end), ``settled`` (stopped on the floor), ``left_elsewhere``,
+        ``mean_height_drop``, ``max_speed``, ``seconds``, ``sample`` (the
+        sample folder) and ``text``: a short printable summary.
+    """
+    from ..regions import Block
+
+    unknown = set(overrides) - set(SAMPLE_DEFAULTS)
+    if unknown:
+        raise FlowseqError(f"run_sample: unknown option(s) {sorted(unknown)}; valid: {sorted(SAMPLE_DEFAULTS)}")
+    cfg = {**SAMPLE_DEFAULTS, **overrides}
+    out = Path(out_dir)
+    if not out.is_dir():
+        raise OutputExistsError(f"output folder {out} does not exist")
+    if plot is None:
+        plot = _has_matplotlib()
+    if name is None:
+        name = _new_name(out, "flowseq_track_sample", (".nc", ".nc.part", ".png"))
+    nc_path = out / f"{name}.nc"
+    png_path = out / f"{name}.png" if plot else None
+
+    drag = sample_drag()
+    pos, _, rad = seed_particles(Block(*cfg["seed_block"]), int(cfg["n_particles"]), cfg["radius"], seed=cfg["seed"])
+    vel = drag.fluid_velocity(pos, time=0.0)
+    clock = _time.perf_counter()
+    ds = track(
+        drag, pos, vel, rad, cfg["particle_density"], t_end=cfg["t_end"], dt=cfg["dt"], buoyancy=True,
+        output=nc_path, output_every=cfg["output_every"], force=force, progress=progress, plot=png_path, on_exit="stop",
+    )
+    seconds = _time.perf_counter() - clock
+    end = summarise(ds, pos, drag.region)
+    ds.close()
+    summary = {
+        "output": str(nc_path),
+        "plot": str(png_path) if png_path else None,
+        "n_particles": end["n_particles"],
+        "n_steps": max(0, math.ceil(cfg["t_end"] / cfg["dt"] - 1e-9)),
+        "n_obs": end["n_obs"],
+        "t_end": float(cfg["t_end"]),
+        **{k: end[k] for k in ("in_region", "settled", "left_elsewhere", "mean_height_drop", "max_speed")},
+        "seconds": seconds,
+        "sample": str(sample_dir()),
+    }
+    summary["text"] = summary_text(summary, cfg)
+    return summary
+
+
+def _has_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True

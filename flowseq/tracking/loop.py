@@ -1,0 +1,247 @@
+"""The stepping loop: :func:`track` moves one-way coupled particles through a steady or transient field.
+
+:func:`track` checks its arguments (:mod:`flowseq.tracking.validate`),
+builds the drag model (:mod:`flowseq.tracking.model`), opens the outputs
+(:mod:`flowseq.tracking.record`) and steps the particles, noting when each
+first leaves the drag region.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+
+import numpy as np
+import xarray as xr
+
+from ..particles import as_vectors
+from .model import Model, step
+from .record import Recorder, check_outputs
+from .validate import check_options, check_output_every, check_particles, check_time_range, check_times
+
+__all__ = ["track"]
+
+
+def track(
+    drag,
+    positions,
+    velocities,
+    radii,
+    particle_density,
+    *,
+    t_start: float = 0.0,
+    t_end: float,
+    dt: float,
+    gravity=(0.0, 0.0, -9.81),
+    buoyancy: bool = False,
+    output: str | os.PathLike | None = None,
+    output_every: int = 1,
+    force: bool = False,
+    progress: bool = False,
+    vtk: str | os.PathLike | None = None,
+    plot: str | os.PathLike | None = None,
+    callback: Callable | None = None,
+    flush_every: int = 10,
+    units: tuple[str, str] = ("m", "s"),
+    on_exit: str = "continue",
+) -> xr.Dataset:
+    """Move one-way coupled particles through a field under drag, gravity and buoyancy.
+
+    Parameters
+    ----------
+    drag : DragForce
+        Gives the drag on each particle (``.compute``) and the fluid velocity
+        (``.fluid_velocity``); its field may be steady or a transient
+        :class:`~flowseq.FlowSequence`, with or without MRF.  Particles
+        outside ``drag.region`` feel gravity only.
+    positions : (N, 3) array
+        Initial positions [length].
+    velocities : (N, 3) array or None
+        Initial velocities [length/time]; ``None`` starts at rest.
+    radii : float or (N,) array
+        Particle radii [length], > 0.
+    particle_density : float or (N,) array
+        Particle density [mass/length^3], > 0.
+    t_start, t_end : float
+        Start and end time [time]; ``t_end >= t_start``.  A transient field
+        is sampled at these times (periodic sequences wrap).
+    dt : float
+        Time step [time], > 0; the last step is shortened to end on ``t_end``.
+    gravity : 3 floats
+        Gravitational acceleration [length/time^2].
+    buoyancy : bool
+        Add the buoyancy ``-rho_f V g`` inside the drag region, with
+        ``rho_f`` the law's ``fluid_density`` (or the sampled density field
+        when the DragForce uses one and offers ``.fluid_density``).
+    output : path, optional
+        CF trajectory NetCDF file, written incrementally (see
+        :mod:`flowseq.tracking.outputs`: it grows as ``<output>.part`` and is
+        renamed at the end).  Refused if it exists, unless ``force``.
+    output_every : int
+        Record every ``output_every``-th step (the initial and the final
+        state are always recorded).
+    force : bool
+        Overwrite existing outputs.
+    progress : bool
+        Show a progress bar (tqdm).
+    vtk : path, optional
+        Folder for ParaView files: one ``particles_NNNNNN.vtp`` per recorded
+        step and ``particles.pvd`` with their times.
+    plot : path, optional
+        Image of the trajectories over a slice of the fluid speed at
+        ``t_end`` (:func:`flowseq.tracking.plot.plot_trajectories`; needs matplotlib).
+    callback : callable, optional
+        ``callback(step, time, positions, velocities)`` after every step
+        (arrays are read-only views); an exception raised in it stops the run
+        like any other interruption.
+    flush_every : int
+        Recorded steps between syncs of the output file to disk.
+    units : (str, str)
+        Length and time units written into the file's ``units`` attributes.
+    on_exit : {"continue", "stop"}
+        What happens to a particle that leaves the drag region: it goes on
+        under gravity alone (``"continue"``), or it stops where it was first
+        seen outside, with zero velocity (``"stop"``: deposition on a floor,
+        escape through an outlet).  Either way the time it first left is
+        recorded in ``exit_time``.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions ``trajectory`` (N) and ``obs``; ``time(obs)``; ``x, y, z,
+        vx, vy, vz (trajectory, obs)``; ``radius`` and ``particle_density``
+        per trajectory, and ``exit_time`` (when it first left the drag
+        region; NaN if it never did); CF ``featureType = "trajectory"``.  With ``output``
+        it is the written file, opened lazily.
+
+    Raises
+    ------
+    ParticleInputError
+        Malformed positions, velocities, radii or densities; ``dt <= 0``;
+        ``t_end < t_start``.
+    TimeRangeError
+        A non-periodic sequence (``extrapolation="error"``) does not cover
+        ``t_start .. t_end``.
+    OutputExistsError
+        ``output`` (or its ``.part``), the VTK files or the plot exist and
+        ``force`` is not set.
+
+    Notes
+    -----
+    The integrator is an exponential (Rosenbrock-type) midpoint scheme on the
+    drag linearised about the current state (:mod:`flowseq.tracking.model`
+    gives the equations): second order when ``dt << tau``, the explicit
+    midpoint rule for a tracer when ``dt >> tau``, stable for any ``dt/tau``,
+    and exact in the terminal velocity at any ``dt``.
+
+    ``g_eff = g (1 - rho_f/rho_p)`` with buoyancy, ``g`` without, and ``g``
+    outside the drag region.  The particle mass is ``4/3 pi r^3 rho_p``.
+    """
+    p = check_particles(positions, velocities, radii, particle_density)
+    t0, t1, dt_ = check_times(t_start, t_end, dt)
+    every = check_output_every(output_every)
+    g = as_vectors("gravity", gravity, 1)[0]
+    model = Model(drag, p.radii, p.mass, p.density, g, buoyancy)
+    check_options(on_exit, callback)
+    check_time_range(drag, t0, t1)
+    n_steps = max(0, math.ceil((t1 - t0) / dt_ - 1e-9))
+    length_unit, time_unit = units
+    attrs = {
+        "flowseq_t_start": t0,
+        "flowseq_t_end": t1,
+        "flowseq_dt": dt_,
+        "flowseq_output_every": every,
+        "flowseq_gravity": g,
+        "flowseq_buoyancy": int(bool(buoyancy)),
+        "flowseq_on_exit": on_exit,
+        "flowseq_drag": _describe(drag),
+    }
+    check_outputs(output, vtk, plot, force)  # all of them before any is created
+    rec = Recorder(
+        output, vtk, p.radii, p.density, force=force, flush_every=flush_every,
+        units=(length_unit, time_unit), attrs=attrs,
+    )
+    times = (t0, t1, dt_, n_steps)
+    _run(model, rec, p.positions, p.velocities, times, every, on_exit == "stop", callback, progress)
+    result = rec.finish()
+    if plot is not None:
+        from .plot import plot_trajectories
+
+        plot_trajectories(result, plot, drag=drag, time=t1, force=force)
+    return result
+
+
+def _describe(obj) -> str:
+    try:
+        return repr(obj)[:200]
+    except Exception:  # pragma: no cover - a repr that fails is not our business
+        return type(obj).__name__
+
+
+def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callback, progress: bool) -> None:
+    """Step from ``t0`` to ``t1`` and record; an interruption leaves the file readable and says where."""
+    from tqdm.auto import tqdm
+
+    t0, t1, dt, n_steps = times
+    bar = tqdm(total=n_steps, disable=not progress, unit="step", desc="track", leave=True)
+    t = t0
+    active = np.ones(len(x), dtype=bool)
+    if model.region is not None:
+        outside = ~model.inside(x)
+        rec.exit_time[outside] = t0
+        if stop:
+            active &= ~outside
+            v = np.where(outside[:, None], 0.0, v)
+    k = 0
+    try:
+        rec.record(t, x, v)
+        for k in range(1, n_steps + 1):
+            t_next = t1 if k == n_steps else t0 + k * dt
+            x, v = _advance(model, x, v, active, t, t_next - t)
+            t = t_next
+            if model.region is not None:
+                v = _note_exits(model, x, v, t, rec.exit_time, active, stop)
+            if k % every == 0 or k == n_steps:
+                rec.record(t, x, v)
+            if callback is not None:
+                xv, vv = x.view(), v.view()
+                xv.flags.writeable = False
+                vv.flags.writeable = False
+                callback(k, t, xv, vv)
+            bar.update(1)
+    except BaseException as exc:
+        bar.close()
+        model.select(None)
+        rec.interrupted(exc, k, t)
+        raise
+    bar.close()
+
+
+def _advance(model: Model, x, v, active: np.ndarray, t: float, h: float):
+    """Step the ``active`` particles over ``h``; the others stay where they are."""
+    if active.all():
+        return step(model, x, v, t, h)
+    if active.any():
+        model.select(active)
+        xa, va = step(model, x[active], v[active], t, h)
+        model.select(None)
+        x, v = x.copy(), v.copy()
+        x[active], v[active] = xa, va
+    return x, v
+
+
+def _note_exits(model: Model, x, v, t: float, exit_time: np.ndarray, active: np.ndarray, stop: bool):
+    """Record ``t`` as the exit time of particles seen outside the region for the first time.
+
+    With ``stop`` they leave ``active`` (in place) and their velocity is set to
+    zero; returns the velocities.
+    """
+    left = np.isnan(exit_time) & ~model.inside(x)
+    if left.any():
+        exit_time[left] = t
+        if stop:
+            active &= ~left
+            v = v.copy()
+            v[left] = 0.0
+    return v
