@@ -119,7 +119,9 @@ class LinearDrag:
     def fluid_velocity(self, positions, time=None):
         return np.broadcast_to(self.u, np.shape(positions)).copy()
 
-    def compute(self, positions, velocities, radii, time=None, out=None):
+    def compute(self, positions, velocities, radii, time=None, out=None, fluid_out=None):
+        if fluid_out is not None:
+            fluid_out[:] = self.fluid_velocity(positions)
         return self.k * (self.fluid_velocity(positions) - velocities)
 
 
@@ -469,3 +471,43 @@ def test_sample_dir_from_environment(tmp_path, monkeypatch):
     monkeypatch.setenv("FLOWSEQ_SAMPLE_DIR", str(tmp_path))
     (tmp_path / "vortex.seq").write_text("0 a.nc\n")
     assert sample_dir() == tmp_path
+
+
+class FluidOutOnlyDrag(LinearDrag):
+    """A duck-typed drag whose fluid velocity is only available through compute(fluid_out=)."""
+
+    def __init__(self, k, u):
+        super().__init__(k, u)
+        self.fluid_outs = []
+
+    def fluid_velocity(self, positions, time=None):
+        raise AssertionError("track asked fluid_velocity; it must use compute(fluid_out=)")
+
+    def compute(self, positions, velocities, radii, time=None, out=None, fluid_out=None):
+        self.fluid_outs.append(fluid_out)
+        if fluid_out is not None:
+            fluid_out[:] = self.u
+        return self.k * (self.u - np.asarray(velocities))
+
+
+def test_track_takes_the_fluid_velocity_from_compute_fluid_out():
+    k, m = 2e-6, 4 / 3 * math.pi * 1e-3**3 * 2500.0
+    tau = m / k
+    drag = FluidOutOnlyDrag(k, [0.3, 0.0, 0.0])
+    ds = track(drag, np.zeros((2, 3)), None, 1e-3, 2500.0, t_end=0.2, dt=0.05)
+    t = ds["time"].values
+    np.testing.assert_allclose(ds["vx"].values[1], 0.3 * (1 - np.exp(-t / tau)), rtol=1e-12)
+    np.testing.assert_allclose(ds["vz"].values[1], -9.81 * tau * (1 - np.exp(-t / tau)), rtol=1e-12)
+    # two linearisations per step, each one compute call with an (N, 3) float64 fluid_out
+    assert len(drag.fluid_outs) == 2 * 4
+    assert all(isinstance(u, np.ndarray) and u.shape == (2, 3) and u.dtype == np.float64 for u in drag.fluid_outs)
+
+
+def test_a_drag_whose_compute_lacks_fluid_out_fails_on_the_first_call():
+    class OldDrag(LinearDrag):
+        def compute(self, positions, velocities, radii, time=None, out=None):
+            return self.k * (self.fluid_velocity(positions) - velocities)
+
+    with pytest.raises(TypeError, match="fluid_out"):
+        track(OldDrag(1e-6, [0.0, 0.0, 0.0]), np.zeros((1, 3)), None, 1e-3, 2500.0, t_end=0.1, dt=0.05)
+

@@ -44,11 +44,11 @@ class FailingDrag:
     def fluid_velocity(self, positions, time=None):
         return self.inner.fluid_velocity(positions, time)
 
-    def compute(self, positions, velocities, radii, time=None, out=None):
+    def compute(self, positions, velocities, radii, time=None, out=None, fluid_out=None):
         self.calls += 1
         if self.calls == self.fail_at:
             raise RuntimeError("solver blew up")
-        return self.inner.compute(positions, velocities, radii, time=time, out=out)
+        return self.inner.compute(positions, velocities, radii, time=time, out=out, fluid_out=fluid_out)
 
 
 def test_file_is_cf_trajectory_and_matches_the_result(tmp_path, drag, particles):
@@ -244,7 +244,9 @@ from flowseq import track
 class LinearDrag:
     def fluid_velocity(self, positions, time=None):
         return np.zeros_like(positions)
-    def compute(self, positions, velocities, radii, time=None, out=None):
+    def compute(self, positions, velocities, radii, time=None, out=None, fluid_out=None):
+        if fluid_out is not None:
+            fluid_out[:] = 0.0
         return -1e-6 * np.asarray(velocities)
 
 def die(step, t, x, v):

@@ -54,7 +54,13 @@ def track(
         Gives the drag on each particle (``.compute``) and the fluid velocity
         (``.fluid_velocity``); its field may be steady or a transient
         :class:`~flowseq.FlowSequence`, with or without MRF.  Particles
-        outside ``drag.region`` feel gravity only.
+        outside ``drag.region`` feel gravity only.  Another object may stand
+        in for a DragForce if it has the same ``.fluid_velocity(positions,
+        time=None)`` and ``.compute(positions, velocities, radii, time=None,
+        out=None, fluid_out=None)``: ``track`` always passes ``fluid_out``, an
+        ``(N, 3)`` float64 array that ``compute`` must fill with the fluid
+        velocity at the particles (as :meth:`flowseq.DragForce.compute` does);
+        ``.region``, ``.model`` (the law) and ``.source`` are used when present.
     positions : (N, 3) array
         Initial positions [length].
     velocities : (N, 3) array or None

@@ -74,7 +74,13 @@ class Linearisation:
 
 
 class Model:
-    """Everything :func:`flowseq.track` needs from the drag object, checked once."""
+    """Everything :func:`flowseq.track` needs from the drag object, checked once.
+
+    The drag object's ``compute(positions, velocities, radii, time=None,
+    out=None, fluid_out=None)`` is always called with ``fluid_out``: it fills
+    that ``(N, 3)`` array with the fluid velocity at the particles (as
+    :meth:`flowseq.DragForce.compute` does) in the same pass as the force.
+    """
 
     def __init__(self, drag, radii, mass, density, gravity, buoyancy):
         for attr in ("compute", "fluid_velocity"):
@@ -83,14 +89,6 @@ class Model:
                     f"drag must be a flowseq.DragForce (or have .compute and .fluid_velocity); {type(drag).__name__} has no .{attr}"
                 )
         self.drag = drag
-        import inspect
-
-        # a DragForce hands back the fluid velocity of the same pass (no second kernel call);
-        # only a compute that names fluid_out (not one taking **kwargs) is trusted to fill it
-        try:
-            self.fused = "fluid_out" in inspect.signature(drag.compute).parameters
-        except (TypeError, ValueError):
-            self.fused = False
         self.region = getattr(drag, "region", None)
         law = getattr(drag, "model", None)
         self.law = law if law is not None and hasattr(law, "cd") else None
@@ -171,18 +169,11 @@ class Model:
         x = np.ascontiguousarray(x, dtype=np.float64)
         v = np.ascontiguousarray(v, dtype=np.float64)
         u = np.zeros((n, 3))
-        if self.fused:
-            force = self.drag.compute(x, v, self.radii, time=t, fluid_out=u)  # u: 0 outside the region
-        else:
-            force = np.ascontiguousarray(self.drag.compute(x, v, self.radii, time=t), dtype=np.float64)
+        # the fluid velocity of the same pass (0 outside the region)
+        force = np.ascontiguousarray(self.drag.compute(x, v, self.radii, time=t, fluid_out=u), dtype=np.float64)
         inside = np.ascontiguousarray(self.inside(x))
         all_in = bool(inside.all())
         idx = None if all_in else np.flatnonzero(inside)
-        if not self.fused:
-            if all_in:
-                u[:] = self.drag.fluid_velocity(x, time=t)
-            elif idx.size:
-                u[idx] = self.drag.fluid_velocity(x[idx], time=t)
         # the particles inside the region: all, their indices, or None when there are none
         sel = slice(None) if all_in else (idx if idx.size else None)
         count = n if all_in else idx.size
