@@ -511,3 +511,29 @@ def test_a_drag_whose_compute_lacks_fluid_out_fails_on_the_first_call():
     with pytest.raises(TypeError, match="fluid_out"):
         track(OldDrag(1e-6, [0.0, 0.0, 0.0]), np.zeros((1, 3)), None, 1e-3, 2500.0, t_end=0.1, dt=0.05)
 
+
+def test_integrate_kernels_are_the_exact_exponential_integrals():
+    from flowseq.kernels import integrate
+
+    rng = np.random.default_rng(7)
+    dt = 0.01
+    for beta in (1e-9, 1e-5, 0.3, 40.0, 1e4):
+        z = beta * dt
+        phi = -math.expm1(-z) / beta
+        # psi = dt^2 sum_k (-z)^k / (k + 2)!, summed term by term where the closed form cancels
+        psi = dt * dt * math.fsum((-z) ** j / math.factorial(j + 2) for j in range(30)) if z < 1 else (z + math.expm1(-z)) / beta**2
+        assert integrate.phi1(beta, dt) == pytest.approx(phi, rel=1e-12)
+        assert integrate.psi1(beta, dt) == pytest.approx(psi, rel=1e-12)
+    assert integrate.phi1(0.0, dt) == dt and integrate.psi1(0.0, dt) == 0.5 * dt * dt
+    # isotropic rate: dv/dt = a - beta (v - v0) from v0 is v0 + phi a, x0 + v0 dt + psi a
+    n = 5
+    x, v, a = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    beta = rng.uniform(0.1, 100.0, n)
+    e = rng.normal(size=(n, 3))
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    x_out, v_out = np.empty_like(x), np.empty_like(v)
+    integrate.advance(x, v, v, a, beta, beta, e, dt, x_out, v_out)
+    phi = (-np.expm1(-beta * dt) / beta)[:, None]
+    psi = ((beta * dt + np.expm1(-beta * dt)) / beta**2)[:, None]
+    np.testing.assert_allclose(v_out, v + phi * a, rtol=1e-12)
+    np.testing.assert_allclose(x_out, x + v * dt + psi * a, rtol=1e-12)
