@@ -812,7 +812,7 @@ def _per_particle(name: str, value, n: int, allow_scalar: bool):
 
 def _track_chunk(recipe, data: dict, start: int, kwargs: dict):
     """Run :func:`flowseq.track` on one chunk of particles (on a worker)."""
-    from .track import track
+    from .tracking import track
 
     drag = _resolve(recipe)
     data = {k: (np.asarray(v) if is_dask_collection(v) else v) for k, v in data.items()}
@@ -840,7 +840,7 @@ def _combine(parts: list[xr.Dataset]) -> xr.Dataset:
 
 def _write_combined(result: xr.Dataset, output, *, force: bool, flush_every: int, units) -> xr.Dataset:
     """Write the combined trajectories as :func:`flowseq.track` writes them; return the file opened."""
-    from .trajectory import TrajectoryWriter, open_trajectories
+    from .tracking.outputs import TrajectoryWriter, open_trajectories
 
     length_unit, time_unit = units
     skip = {"Conventions", "featureType", "title", "source", "flowseq_complete"}
@@ -929,7 +929,7 @@ def track_dask(
         particle index counted over all particles.
     """
     from .io._atomic import check_writable
-    from .trajectory import check_trajectory_target
+    from .tracking.outputs import check_trajectory_target
 
     for key, why in _UNSUPPORTED_TRACK.items():
         if track_kwargs.get(key) is not None:
@@ -973,7 +973,7 @@ def track_dask(
     if output is not None:
         check_trajectory_target(output, force)
     if plot is not None:
-        from .plot import _matplotlib
+        from .tracking.plot import _matplotlib
 
         _matplotlib()
         check_writable(plot, force)
@@ -1003,7 +1003,7 @@ def track_dask(
     if output is not None:
         result = _write_combined(result, output, force=force, flush_every=flush_every, units=units)
     if plot is not None:
-        from .plot import plot_trajectories
+        from .tracking.plot import plot_trajectories
 
         local = recipe.build()
         plot_trajectories(result, plot, drag=local, time=float(track_kwargs["t_end"]), force=force)
