@@ -125,20 +125,39 @@ def make_drag(
     fluid_density: float = FLUID_DENSITY,
     fluid_viscosity: float = FLUID_VISCOSITY,
     check_mesh: bool = False,
+    window=None,
 ) -> flowseq.DragForce:
     """A uniform fluid velocity on a grid slightly larger than the periodic box.
 
     Between two re-neighbourings LAMMPS lets atoms stray out of the periodic
     box by up to half the neighbour skin; the field's region reaches a tenth
     of the box beyond it so that they keep their drag.
+
+    With ``window=(lo, hi)`` (an MPI rank's sub-domain) the ``DragForce``
+    holds only the cells covering it, plus one halo cell, and keeps the
+    global region: an atom of this rank that strays beyond its window is an
+    error naming it (a real CFD field would be read the same way, with
+    ``flowseq.read_field(path, window=(lo, hi), halo=1)``).
     """
     margin = 0.1 * box
     region = flowseq.Block(-margin, box + margin, -margin, box + margin, -margin, box + margin)
     grid = flowseq.Grid.from_region(region, (box + 2 * margin) / cells)
     u = np.broadcast_to(np.asarray(fluid_velocity, dtype=np.float64), grid.shape + (3,)).copy()
     field = flowseq.make_field(grid, {"U_fluid": u})
+    if window is not None:
+        from flowseq.window import select_window
+
+        field = select_window(field, window, halo=1)
     model = flowseq.SchillerNaumann(fluid_viscosity=fluid_viscosity, fluid_density=fluid_density)
     return flowseq.DragForce(field, model, region=region, check_mesh=check_mesh)
+
+
+def rank_window(lmp, radii: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """This rank's LAMMPS sub-domain widened by the neighbour skin (how far atoms may stray before migrating)."""
+    skin = 0.5 * max(radii)
+    lo = np.array(lmp.extract_global("sublo"), dtype=np.float64)
+    hi = np.array(lmp.extract_global("subhi"), dtype=np.float64)
+    return lo - skin, hi + skin
 
 
 class DragCallback:
@@ -275,7 +294,8 @@ def run(
     box : float
         Edge of the periodic cubic box [m].
     drag : object with ``compute(positions, velocities, radii, time=)``, optional
-        The drag to apply; by default :func:`make_drag` with the fluid above.
+        The drag to apply; by default :func:`make_drag` with the fluid above
+        (with several MPI ranks, each on a window of its sub-domain).
         Any ``flowseq.DragForce`` works here, e.g. on a field read with
         ``flowseq.read_field`` or a transient ``flowseq.open_sequence``.
     t_start : float
@@ -301,10 +321,6 @@ def run(
     lammps = load_lammps()
     comm = _world()
     share_cores(comm)
-    if drag is None:
-        drag = make_drag(
-            fluid_velocity, box=box, fluid_density=fluid_density, fluid_viscosity=fluid_viscosity
-        )
     args = ["-log", "none", "-nocite"] + (["-screen", "none"] if quiet else [])
     try:
         lmp = lammps.lammps(cmdargs=args, comm=comm) if comm is not None else lammps.lammps(cmdargs=args)
@@ -318,6 +334,12 @@ def run(
         lmp.commands_string(
             lammps_script(box=box, radii=radii, gravity=reduced_g, dt=dt)
         )
+        if drag is None:
+            # one rank alone holds the whole field; several hold a window of their sub-domain each
+            window = rank_window(lmp, radii) if comm is not None and comm.Get_size() > 1 else None
+            drag = make_drag(
+                fluid_velocity, box=box, fluid_density=fluid_density, fluid_viscosity=fluid_viscosity, window=window
+            )
         pos = initial_positions(n_side, box)
         n = len(pos)
         types = (np.arange(n) % len(radii)) + 1
