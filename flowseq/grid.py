@@ -298,13 +298,11 @@ class Grid:
         The bin is ``floor((p - lo) / spacing)``; a point on the ``hi`` face
         belongs to the last bin.
         """
-        from .kernels import locate
-        from .kernels._jit import run
+        from .kernels.locate import bin_points
 
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         idx = np.empty(p.shape, dtype=np.int64)
-        if p.shape[0]:
-            run(locate.bin_points, p.shape[0], p, self.kernel_geometry(), idx)
+        bin_points(p, self.kernel_geometry(), idx)
         return idx
 
     def flat_indices(self, points) -> np.ndarray:

@@ -195,3 +195,10 @@ def test_window_attrs_round_trip():
     assert g.subgrid((0, 0, 0), g.shape) is g
     with pytest.raises(GridError, match=r"sub-grid cells \(0, 0, 0\)..\(11, 1, 1\) do not lie within"):
         g.subgrid((0, 0, 0), (11, 1, 1))
+
+
+def test_bin_indices_of_many_points(rng):
+    # more points than the kernels' parallel threshold
+    g = Grid.from_bounds([0.1, -0.3, 1e-3], [0.7, 0.9, 0.2], 0.013)
+    pts = g.lo - 0.05 + rng.random((40000, 3)) * (g.hi - g.lo + 0.1)
+    np.testing.assert_array_equal(g.bin_indices(pts), _reference_bins(g, pts))

@@ -29,11 +29,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from ._jit import SCALAR, twins
+from ._jit import JIT, SCALAR
 
-__all__ = ["axis_bin", "axis_bin_clamped", "axis_lerp", "locate", "cell_of", "bin_points"]
+__all__ = ["axis_bin", "axis_bin_clamped", "axis_lerp", "locate", "bin_of", "cell_of", "bin_points"]
 
 
 @njit(**SCALAR)
@@ -110,8 +110,8 @@ def locate(x, y, z, geom, interp):
 
 
 @njit(**SCALAR)
-def cell_of(x, y, z, geom):
-    """Flat index of the bin holding ``(x, y, z)`` in the local (window) arrays, -1 outside (:func:`axis_bin`)."""
+def bin_of(x, y, z, geom):
+    """Local ``(i, j, k)`` of the bin holding ``(x, y, z)`` (:func:`axis_bin`), ``(-1, -1, -1)`` outside the window."""
     o = geom[0]
     h = geom[1]
     big = geom[2]
@@ -122,34 +122,28 @@ def cell_of(x, y, z, geom):
     j = axis_bin(y, o[1], h[1], hi[1], big[1]) - off[1]
     k = axis_bin(z, o[2], h[2], hi[2], big[2]) - off[2]
     if i < 0 or j < 0 or k < 0 or i >= n[0] or j >= n[1] or k >= n[2]:
+        return -1, -1, -1
+    return i, j, k
+
+
+@njit(**SCALAR)
+def cell_of(x, y, z, geom):
+    """Flat index of the bin holding ``(x, y, z)`` in the local (window) arrays, -1 outside (:func:`bin_of`)."""
+    i, j, k = bin_of(x, y, z, geom)
+    if i < 0:
         return -1
+    n = geom[4]
     return (i * n[1] + j) * n[2] + k
 
 
-def _bin_points(pts, geom, out):
-    """Local ``(i, j, k)`` bin of each point into ``out`` (N, 3) int64; ``-1`` on every axis outside."""
-    o = geom[0]
-    h = geom[1]
-    big = geom[2]
-    off = geom[3]
-    n = geom[4]
-    hi = geom[5]
-    for r in prange(pts.shape[0]):
-        x = np.float64(pts[r, 0])
-        y = np.float64(pts[r, 1])
-        z = np.float64(pts[r, 2])
-        i = axis_bin(x, o[0], h[0], hi[0], big[0]) - off[0]
-        j = axis_bin(y, o[1], h[1], hi[1], big[1]) - off[1]
-        k = axis_bin(z, o[2], h[2], hi[2], big[2]) - off[2]
-        if i < 0 or j < 0 or k < 0 or i >= n[0] or j >= n[1] or k >= n[2]:
-            i = -1
-            j = -1
-            k = -1
+@njit(**JIT)
+def bin_points(pts, geom, out):
+    """Local ``(i, j, k)`` bin of each point into ``out`` (N, 3) int64; ``-1`` on every axis outside.
+
+    Serial: it serves ``Grid.bin_indices`` (a lookup, not a hot path).
+    """
+    for r in range(pts.shape[0]):
+        i, j, k = bin_of(np.float64(pts[r, 0]), np.float64(pts[r, 1]), np.float64(pts[r, 2]), geom)
         out[r, 0] = i
         out[r, 1] = j
         out[r, 2] = k
-
-
-#: (serial, parallel) kernels of :func:`_bin_points`
-bin_points = twins(_bin_points)
-
