@@ -18,9 +18,10 @@ Reynolds number is ``Re = |U_rel| d / fluid_viscosity`` with ``d = 2 r``.
 A law is also a small integer ``kernel_code`` and a parameter vector
 ``kernel_params`` for the numba kernels in :mod:`flowseq.kernels.fused`, which
 evaluate it through ``Cd * Re`` (:func:`flowseq.kernels.fused.cd_times_re`) so that
-zero relative velocity gives exactly zero force.  :func:`law_from_options`
-maps the DEM style names (``Schiller_Naumann``, ``const_Cd``) and flowseq's
-names to laws.
+zero relative velocity gives exactly zero force.  :data:`DRAG_LAWS` is the
+one registry of law names (the DEM style names ``Schiller_Naumann``,
+``const_Cd`` and flowseq's); :func:`law_from_options` (the command line and
+the script reader) turns a name and options into a law.
 """
 
 from __future__ import annotations
@@ -39,7 +40,12 @@ __all__ = [
     "Stokes",
     "Dallavalle",
     "HaiderLevenspiel",
+    "DRAG_LAWS",
+    "PAGE_LAWS",
+    "LAW_ALIASES",
+    "LAW_PARAMETERS",
     "LAW_NAMES",
+    "law_parameters",
     "law_from_options",
 ]
 
@@ -397,17 +403,51 @@ class HaiderLevenspiel(DragLaw):
         return super()._params_repr() + f", sphericity={self.sphericity!r}"
 
 
-#: names accepted by :func:`law_from_options` (lower case) -> law class
-LAW_NAMES = {
-    "schiller_naumann": SchillerNaumann,
-    "const_cd": ConstantCd,
-    "constant_cd": ConstantCd,
-    "stokes": Stokes,
-    "dallavalle": Dallavalle,
-    "haider_levenspiel": HaiderLevenspiel,
+#: the drag-law registry: the names a DEM script writes (the reference page's
+#: first, then flowseq's extensions) -> law class.  The script reader takes
+#: these names as written; :func:`law_from_options` (the command line) takes
+#: them in any case, with ``-`` for ``_``, and the :data:`LAW_ALIASES`.
+DRAG_LAWS: dict[str, type[DragLaw]] = {
+    "Schiller_Naumann": SchillerNaumann,
+    "const_Cd": ConstantCd,
+    "Stokes": Stokes,
+    "Dallavalle": Dallavalle,
+    "Haider_Levenspiel": HaiderLevenspiel,
+}
+#: the names of :data:`DRAG_LAWS` on the DEM reference page (the others are flowseq's)
+PAGE_LAWS: tuple[str, ...] = ("Schiller_Naumann", "const_Cd")
+#: other names :func:`law_from_options` accepts (lower case) -> the registry name
+LAW_ALIASES: dict[str, str] = {"constant_cd": "const_Cd"}
+#: what a law takes beyond ``fluid_viscosity`` and ``fluid_density``:
+#: parameter -> whether it is obligatory
+LAW_PARAMETERS: dict[type[DragLaw], dict[str, bool]] = {
+    ConstantCd: {"cd": True},
+    HaiderLevenspiel: {"sphericity": False},
 }
 
-_SHOWN_NAMES = ("Schiller_Naumann", "const_Cd", "stokes", "dallavalle", "haider_levenspiel")
+#: names accepted by :func:`law_from_options` (lower case) -> law class
+LAW_NAMES: dict[str, type[DragLaw]] = {name.lower(): cls for name, cls in DRAG_LAWS.items()} | {
+    alias: DRAG_LAWS[name] for alias, name in LAW_ALIASES.items()
+}
+
+#: the names :func:`law_from_options` lists: the page's as written, flowseq's in lower case
+_SHOWN_NAMES = tuple(name if name in PAGE_LAWS else name.lower() for name in DRAG_LAWS)
+
+
+def law_parameters(name: str) -> dict[str, bool]:
+    """The parameters drag law ``name`` (a :data:`DRAG_LAWS` name) takes beyond the fluid's.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`DRAG_LAWS`.
+
+    Returns
+    -------
+    dict
+        Parameter name (``"cd"``, ``"sphericity"``) -> whether it is obligatory.
+    """
+    return LAW_PARAMETERS.get(DRAG_LAWS[name], {})
 
 
 def law_from_options(
@@ -436,19 +476,12 @@ def law_from_options(
     cls = LAW_NAMES.get(key)
     if cls is None:
         raise FlowseqError(f"unknown drag law {name!r}; choose one of {', '.join(_SHOWN_NAMES)}")
-    if sphericity is not None and cls is not HaiderLevenspiel:
+    takes = LAW_PARAMETERS.get(cls, {})
+    if sphericity is not None and "sphericity" not in takes:
         raise FlowseqError(f"sphericity only applies to haider_levenspiel, not to drag law {name!r}")
-    if cls is ConstantCd:
-        if cd is None:
-            raise FlowseqError(f"drag law {name!r} needs a drag coefficient: give cd (Cd in a DEM script)")
-        law = ConstantCd(cd, fluid_viscosity=fluid_viscosity, fluid_density=fluid_density)
-    else:
-        if cd is not None:
-            raise FlowseqError(f"cd={cd!r} only applies to const_Cd, not to drag law {name!r}")
-        if cls is HaiderLevenspiel:
-            law = HaiderLevenspiel(
-                fluid_viscosity=fluid_viscosity, fluid_density=fluid_density, sphericity=1.0 if sphericity is None else sphericity
-            )
-        else:
-            law = cls(fluid_viscosity=fluid_viscosity, fluid_density=fluid_density)
-    return law
+    if takes.get("cd") and cd is None:
+        raise FlowseqError(f"drag law {name!r} needs a drag coefficient: give cd (Cd in a DEM script)")
+    if cd is not None and "cd" not in takes:
+        raise FlowseqError(f"cd={cd!r} only applies to const_Cd, not to drag law {name!r}")
+    extra = {p: value for p, value in (("cd", cd), ("sphericity", sphericity)) if value is not None}
+    return cls(fluid_viscosity=fluid_viscosity, fluid_density=fluid_density, **extra)
