@@ -255,3 +255,48 @@ def test_law_from_options_values():
 def test_law_from_options_errors(kwargs, match):
     with pytest.raises(FlowseqError, match=match):
         law_from_options(**kwargs)
+
+
+# -- the drag-law registry ----------------------------------------------------
+
+
+def test_registry_names_and_classes():
+    from flowseq.drag import DRAG_LAWS, LAW_NAMES, PAGE_LAWS, law_parameters
+
+    # the names a DEM script writes, the page's first
+    assert DRAG_LAWS == {
+        "Schiller_Naumann": SchillerNaumann,
+        "const_Cd": ConstantCd,
+        "Stokes": Stokes,
+        "Dallavalle": Dallavalle,
+        "Haider_Levenspiel": HaiderLevenspiel,
+    }
+    assert PAGE_LAWS == ("Schiller_Naumann", "const_Cd")
+    # the command line's table is derived from it, with the alias constant_cd
+    assert LAW_NAMES == {
+        "schiller_naumann": SchillerNaumann,
+        "const_cd": ConstantCd,
+        "constant_cd": ConstantCd,
+        "stokes": Stokes,
+        "dallavalle": Dallavalle,
+        "haider_levenspiel": HaiderLevenspiel,
+    }
+    assert law_parameters("const_Cd") == {"cd": True}
+    assert law_parameters("Haider_Levenspiel") == {"sphericity": False}
+    assert all(law_parameters(n) == {} for n in ("Schiller_Naumann", "Stokes", "Dallavalle"))
+
+
+@pytest.mark.parametrize("spelling", [str, str.lower, str.upper, lambda n: n.replace("_", "-")], ids=["as-is", "lower", "upper", "dash"])
+def test_law_from_options_takes_every_registry_name(spelling):
+    from flowseq.drag import DRAG_LAWS
+
+    for name, cls in DRAG_LAWS.items():
+        cd = 0.5 if cls is ConstantCd else None
+        law = law_from_options(spelling(name), cd=cd, fluid_viscosity=1e-3, fluid_density=2.0)
+        assert type(law) is cls and (law.fluid_viscosity, law.fluid_density) == (1e-3, 2.0)
+
+
+def test_law_from_options_alias_and_defaults():
+    assert law_from_options("constant_cd", cd=0.25) == ConstantCd(0.25)
+    assert law_from_options("haider_levenspiel").sphericity == 1.0
+    assert law_from_options("Haider_Levenspiel", sphericity=0.6) == HaiderLevenspiel(sphericity=0.6)

@@ -850,3 +850,85 @@ def test_build_mrf_end_to_end(tmp_path):
     # omega = 1: at t = pi/2 the uniform field inside has turned by 90 degrees about +z
     u = drag.fluid_velocity(pos, time=math.pi / 2)
     np.testing.assert_allclose(u, [[0, 1, 0], [1, 0, 0]], atol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# the keyword table and the drag-law registry
+# ---------------------------------------------------------------------------
+def test_page_keywords_in_the_page_order():
+    # the reference page's keywords, per style, as listed there (Cd only for const_Cd)
+    assert PAGE_KEYWORDS[STEADY] == (
+        "fluid_viscosity", "fluid_density", "Cd", "region", "binsize", "check_mesh", "regular_mesh", "file",
+        "file_coords", "use_density_field", "file_rho", "interpolate", "interpolateRun", "attenuate", "MRF_region",
+        "MRF_angular_velocity",
+    )
+    assert PAGE_KEYWORDS[TRANSIENT] == (
+        "fluid_viscosity", "fluid_density", "Cd", "region", "binsize", "check_mesh", "regular_mesh", "file_coords",
+        "use_density_field", "interpolate", "interpolateRun", "attenuate", "MRF_region", "MRF_angular_velocity",
+        "sequence_file", "is_periodic_in_time",
+    )
+    assert flowseq.script.EXTENSION_KEYWORDS == {
+        STEADY: ("sphericity", "MRF_velocity"),
+        TRANSIENT: ("sphericity", "MRF_velocity", "time_interpolation", "period", "extrapolation"),
+    }
+
+
+def test_keyword_table_fills_fixconfig_with_its_defaults():
+    import dataclasses
+
+    from flowseq.script import KEYWORDS
+
+    fields = {f.name: f for f in dataclasses.fields(FixConfig)}
+    for kw in KEYWORDS:
+        attrs = (kw.attr, kw.attr + "_id") if kw.kind == "region" else (kw.attr,)
+        assert all(a in fields for a in attrs), kw.name
+        default = fields[kw.attr].default
+        if default is not dataclasses.MISSING:
+            assert default == kw.default, kw.name
+    # the page's defaults, written independently
+    cfg = steady()
+    assert (cfg.check_mesh, cfg.regular_mesh, cfg.use_density_field, cfg.interpolate, cfg.interpolate_run) == (
+        False, True, False, False, True)
+    assert (cfg.attenuate, cfg.sphericity, cfg.mrf_velocity) == (1.0, 1.0, "absolute")
+
+
+def test_keyword_table_targets_are_real_options():
+    import inspect
+
+    from flowseq.drag import law_from_options
+    from flowseq.io import read_field, write_coords
+    from flowseq.mrf import MRF
+    from flowseq.script import KEYWORDS
+    from flowseq.sequence import open_sequence
+
+    targets = {
+        "law": law_from_options, "Grid": Grid.from_region, "write_coords": write_coords, "read_field": read_field,
+        "open_sequence": open_sequence, "MRF": MRF, "DragForce": flowseq.DragForce,
+    }
+    for kw in KEYWORDS:
+        assert kw.to, kw.name
+        for target in kw.to:
+            owner, _, option = target.partition(".")
+            assert option in inspect.signature(targets[owner]).parameters, target
+
+
+@pytest.mark.parametrize("law", ["Schiller_Naumann", "const_Cd", "Stokes", "Dallavalle", "Haider_Levenspiel"])
+def test_every_registry_law_builds(tmp_path, law):
+    from flowseq.drag import DRAG_LAWS
+
+    _write_field(tmp_path / "u.txt", GRID, _linear_u)
+    words = {"const_Cd": "Cd 0.4", "Haider_Levenspiel": "sphericity 0.7"}.get(law, "")
+    cfg = steady(law=f"{law} {words} fluid_viscosity 0.0002 fluid_density 1000 region water binsize 0.5")
+    model = build(cfg).model
+    assert type(model) is DRAG_LAWS[law]
+    assert (model.fluid_viscosity, model.fluid_density) == (0.0002, 1000.0)
+    if law == "const_Cd":
+        assert model.cd_value == 0.4
+    if law == "Haider_Levenspiel":
+        assert model.sphericity == 0.7
+
+
+def test_sphericity_default_reaches_the_law(tmp_path):
+    _write_field(tmp_path / "u.txt", GRID, _linear_u)
+    model = build(steady(law="Haider_Levenspiel fluid_viscosity 0.0002 fluid_density 1000 region water binsize 0.5")).model
+    assert model == flowseq.HaiderLevenspiel(fluid_viscosity=0.0002, fluid_density=1000.0, sphericity=1.0)
