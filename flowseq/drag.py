@@ -18,10 +18,9 @@ Reynolds number is ``Re = |U_rel| d / fluid_viscosity`` with ``d = 2 r``.
 A law is also a small integer ``kernel_code`` and a parameter vector
 ``kernel_params`` for the numba kernels in :mod:`flowseq.kernels.fused`, which
 evaluate it through ``Cd * Re`` (:func:`flowseq.kernels.fused.cd_times_re`) so that
-zero relative velocity gives exactly zero force.  :data:`DRAG_LAWS` is the
-one registry of law names (the DEM style names ``Schiller_Naumann``,
-``const_Cd`` and flowseq's); :func:`law_from_options` (the command line and
-the script reader) turns a name and options into a law.
+zero relative velocity gives exactly zero force.  :func:`law_from_options`
+maps the DEM style names (``Schiller_Naumann``, ``const_Cd``) and flowseq's
+names to laws.
 """
 
 from __future__ import annotations
@@ -45,6 +44,7 @@ __all__ = [
     "LAW_ALIASES",
     "LAW_PARAMETERS",
     "LAW_NAMES",
+    "LAW_CHOICES",
     "law_parameters",
     "law_from_options",
 ]
@@ -430,8 +430,9 @@ LAW_NAMES: dict[str, type[DragLaw]] = {name.lower(): cls for name, cls in DRAG_L
     alias: DRAG_LAWS[name] for alias, name in LAW_ALIASES.items()
 }
 
-#: the names :func:`law_from_options` lists: the page's as written, flowseq's in lower case
-_SHOWN_NAMES = tuple(name if name in PAGE_LAWS else name.lower() for name in DRAG_LAWS)
+#: the names :func:`law_from_options` lists (and the command line offers): the page's as
+#: written, flowseq's in lower case
+LAW_CHOICES: tuple[str, ...] = tuple(name if name in PAGE_LAWS else name.lower() for name in DRAG_LAWS)
 
 
 def law_parameters(name: str) -> dict[str, bool]:
@@ -475,7 +476,7 @@ def law_from_options(
     key = str(name).strip().lower().replace("-", "_")
     cls = LAW_NAMES.get(key)
     if cls is None:
-        raise FlowseqError(f"unknown drag law {name!r}; choose one of {', '.join(_SHOWN_NAMES)}")
+        raise FlowseqError(f"unknown drag law {name!r}; choose one of {', '.join(LAW_CHOICES)}")
     takes = LAW_PARAMETERS.get(cls, {})
     if sphericity is not None and "sphericity" not in takes:
         raise FlowseqError(f"sphericity only applies to haider_levenspiel, not to drag law {name!r}")

@@ -261,7 +261,7 @@ def test_law_from_options_errors(kwargs, match):
 
 
 def test_registry_names_and_classes():
-    from flowseq.drag import DRAG_LAWS, LAW_NAMES, PAGE_LAWS, law_parameters
+    from flowseq.drag import DRAG_LAWS, LAW_CHOICES, LAW_NAMES, PAGE_LAWS, law_parameters
 
     # the names a DEM script writes, the page's first
     assert DRAG_LAWS == {
@@ -281,6 +281,7 @@ def test_registry_names_and_classes():
         "dallavalle": Dallavalle,
         "haider_levenspiel": HaiderLevenspiel,
     }
+    assert LAW_CHOICES == ("Schiller_Naumann", "const_Cd", "stokes", "dallavalle", "haider_levenspiel")
     assert law_parameters("const_Cd") == {"cd": True}
     assert law_parameters("Haider_Levenspiel") == {"sphericity": False}
     assert all(law_parameters(n) == {} for n in ("Schiller_Naumann", "Stokes", "Dallavalle"))

@@ -10,12 +10,17 @@ from __future__ import annotations
 
 import os
 import warnings
+from typing import TYPE_CHECKING
 
 from ..drag import law_from_options, law_parameters
 from ..errors import FlowseqError, FlowseqWarning, ScriptError
 from .config import FixConfig
 from .keywords import KEYWORDS, STEADY
 from .parse import parse_script_text, read_input
+
+if TYPE_CHECKING:
+    from ..drag import DragLaw
+    from ..force import DragForce
 
 __all__ = ["build", "from_script", "options"]
 
@@ -44,7 +49,7 @@ def options(cfg: FixConfig, target: str) -> dict[str, object]:
     return out
 
 
-def _drag_law(cfg: FixConfig):
+def _drag_law(cfg: FixConfig) -> DragLaw:
     takes = law_parameters(cfg.drag_law)
     opts = {k: v for k, v in options(cfg, "law").items() if k in ("fluid_viscosity", "fluid_density") or k in takes}
     return law_from_options(cfg.drag_law, **opts)
@@ -76,7 +81,7 @@ def _open_sequence(cfg: FixConfig, grid):
     return open_sequence(**opts, grid=grid)
 
 
-def _build(cfg: FixConfig):
+def _build(cfg: FixConfig) -> DragForce:
     from ..force import DragForce
     from ..grid import Grid
     from ..io import write_coords
@@ -101,7 +106,7 @@ def _build(cfg: FixConfig):
     return DragForce(field, _drag_law(cfg), **options(cfg, "DragForce"), mrf=mrf)
 
 
-def build(config: FixConfig):
+def build(config: FixConfig) -> DragForce:
     """Make the :class:`~flowseq.force.DragForce` one parsed fix line describes.
 
     The grid is ``Grid.from_region(region, binsize)`` over the fix region's
@@ -139,7 +144,7 @@ def build(config: FixConfig):
         raise _in_script(exc, message) from exc
 
 
-def from_script(text_or_path: str | os.PathLike) -> dict:
+def from_script(text_or_path: str | os.PathLike) -> dict[str, DragForce]:
     """Build the drag forces configured in a DEM input script.
 
     Reads the ``region`` lines and the ``fix ID group-ID dragforce/field``

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..drag import DRAG_LAWS, law_parameters
+from ..errors import ScriptError
 from .config import FixConfig, RegionConfig
 from .keywords import (
     BY_NAME,
@@ -47,7 +48,7 @@ class _Line:
     src: Source
     base_dir: Path
 
-    def error(self, message: str):
+    def error(self, message: str) -> ScriptError:
         """The ScriptError ``"<label>: <message>"`` naming this line."""
         return self.src.error(f"{self.label}: {message}")
 
@@ -129,7 +130,7 @@ def _drag_law(args: list[str], line: _Line) -> str:
     return args[0]
 
 
-def _refused(name: str, style: str, allowed: dict[str, Keyword], line: _Line):
+def _refused(name: str, style: str, allowed: dict[str, Keyword], line: _Line) -> ScriptError:
     """The error for a keyword ``style`` does not take (the other style's, or unknown)."""
     if name in BY_NAME:
         other = TRANSIENT if style == STEADY else STEADY
