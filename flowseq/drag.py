@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from .kernels import laws as _k
-from .errors import FlowseqError
+from .errors import FlowseqError, as_number
 
 __all__ = [
     "DragLaw",
@@ -51,13 +51,7 @@ __all__ = [
 
 
 def _nonnegative(cls: str, name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise FlowseqError(f"{cls}: {name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0:
-        raise FlowseqError(f"{cls}: {name} must be a finite number >= 0, got {value!r}")
-    return v
+    return as_number(f"{cls}: {name}", value, nonnegative=True)
 
 
 class DragLaw:

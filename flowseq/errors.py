@@ -8,6 +8,8 @@ time) and what to do about it.
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "FlowseqError",
     "GridError",
@@ -22,6 +24,7 @@ __all__ = [
     "OutsideWindowError",
     "ScriptError",
     "FlowseqWarning",
+    "as_number",
 ]
 
 
@@ -83,3 +86,34 @@ class ScriptError(FlowseqError):
 
 class FlowseqWarning(UserWarning):
     """Something was done that the user may not have intended."""
+
+
+def as_number(name: str, value, *, error: type[FlowseqError] = FlowseqError, nonnegative: bool = False) -> float:
+    """``value`` as a finite float: the one check of a scalar option.
+
+    Parameters
+    ----------
+    name : str
+        The option, for the message (e.g. ``"attenuate"``, ``"SchillerNaumann: fluid_viscosity"``).
+    value : object
+        What the user gave.
+    error : FlowseqError subclass
+        Raised when the value is not acceptable.
+    nonnegative : bool
+        Also refuse negative values.
+
+    Raises
+    ------
+    error
+        ``"{name} must be a number, got ..."``, ``"... must be finite, got ..."`` or, with
+        ``nonnegative``, ``"... must be a finite number >= 0, got ..."``.
+    """
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be a number, got {value!r}") from None
+    if nonnegative and not (math.isfinite(v) and v >= 0):
+        raise error(f"{name} must be a finite number >= 0, got {value!r}")
+    if not math.isfinite(v):
+        raise error(f"{name} must be finite, got {value!r}")
+    return v

@@ -16,21 +16,17 @@ This module holds
 
 from __future__ import annotations
 
-import math
 import sys
 from typing import Literal
 import warnings
-from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
-import xarray as xr
 
 from .kernels import args as _args
 from .kernels import drag as _kd
 from .kernels._jit import run
 from .kernels.mrf import MRF_ROW, mrf_row
-from .drag import DragLaw, law_from_options
+from .drag import DragLaw
 from .errors import (
     FieldError,
     FlowseqError,
@@ -39,8 +35,9 @@ from .errors import (
     OutsideWindowError,
     ParticleInputError,
     RegionError,
+    as_number,
 )
-from .field import DENSITY, VELOCITY, field_grid
+from .field import DENSITY, VELOCITY
 from .time_interp import as_time, check_option
 from .grid import Grid
 from .particles import as_points, check_out, fmt_point, particle_arrays
@@ -187,12 +184,7 @@ class DragForce:
         _check_in_grid("region", region, grid.root)
         self.region = region
         self.outside = check_option("outside", outside, Outside)
-        try:
-            att = float(attenuate)
-        except (TypeError, ValueError):
-            raise FlowseqError(f"attenuate must be a number, got {attenuate!r}") from None
-        if not math.isfinite(att) or att < 0:
-            raise FlowseqError(f"attenuate must be a finite number >= 0, got {attenuate!r}")
+        att = as_number("attenuate", attenuate, nonnegative=True)
         self.attenuate = att
         self.interpolate_run = bool(interpolate_run)
         self.check_mesh = bool(check_mesh)

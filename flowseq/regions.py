@@ -12,12 +12,11 @@ the fused drag kernel can test the true shape per particle.
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import numpy as np
 
-from .errors import RegionError
+from .errors import RegionError, as_number
 
 __all__ = ["Region", "Block", "Cylinder", "Cone", "Sphere", "AXES"]
 
@@ -33,13 +32,7 @@ BLOCK, CYLINDER, CONE, SPHERE = 0, 1, 2, 3
 
 
 def _finite(name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise RegionError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value):
-        raise RegionError(f"{name} must be finite, got {value!r}")
-    return value
+    return as_number(name, value, error=RegionError)
 
 
 def _check_axis(axis: str) -> int:

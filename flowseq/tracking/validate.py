@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import ParticleInputError, TimeRangeError
+from ..errors import ParticleInputError, TimeRangeError, as_number
 from ..particles import as_per_particle, as_vectors
 
 __all__ = [
@@ -51,13 +51,7 @@ def finite_scalar(name: str, value) -> float:
     ParticleInputError
         Not a number, or not finite.
     """
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParticleInputError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ParticleInputError(f"{name} must be finite, got {value!r}")
-    return v
+    return as_number(name, value, error=ParticleInputError)
 
 
 def check_particles(positions, velocities, radii, particle_density) -> Particles:
