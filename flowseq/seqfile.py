@@ -32,7 +32,6 @@ __all__ = [
     "read_sequence_file",
     "parse_sequence",
     "looks_like_sequence_file",
-    "is_sequence_file",
 ]
 
 COMMENT = "#"
@@ -179,41 +178,12 @@ def read_sequence_file(path: str | os.PathLike, *, check_files: bool = True) -> 
 
 
 def looks_like_sequence_file(path: str | os.PathLike) -> bool:
-    """Whether the first meaningful line of ``path`` looks like a sequence line; never raises.
+    """Whether ``path`` is a sequence file by :func:`flowseq.io.detect.detect`; never raises.
 
-    A field file starts with the header ``x y z ...``; a sequence file with a
-    number (a time) and a file name, or with ``period``.
+    A sequence file has the suffix ``.seq``, or its first meaningful line is
+    ``period <T>`` or a number (a time) and a file name; a field file starts
+    with the header ``x y z ...``.
     """
-    from .io import file_kind
+    from .io.detect import detect
 
-    if file_kind(path) != "text":
-        return False
-    try:
-        with open(path, encoding="utf-8", errors="replace") as fh:
-            for _ in range(50):
-                raw = fh.readline(4096)
-                if not raw:
-                    return False
-                toks = raw.split(COMMENT, 1)[0].split()
-                if not toks:
-                    continue
-                if toks[0].lower() == PERIOD_KEYWORD:
-                    return True
-                if len(toks) not in (2, 3):
-                    return False
-                try:
-                    float(toks[0])
-                except ValueError:
-                    return False
-                try:
-                    float(toks[1])
-                    return False  # a second number: a data line, not a file name
-                except ValueError:
-                    return True
-    except OSError:
-        return False
-    return False
-
-
-#: the name the command line uses
-is_sequence_file = looks_like_sequence_file
+    return detect(path) == "sequence"

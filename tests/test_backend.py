@@ -187,7 +187,7 @@ def test_sequence_hook_hands_over_to_open_sequence(tmp_path, monkeypatch, seq_fi
 
 
 def test_lazy_time_indexing_reads_one_frame(binary_file, seq_field, monkeypatch):
-    from flowseq.io._frames import FrameSource
+    from flowseq.io.reader import FrameSource
 
     calls = []
     real = FrameSource._read_block

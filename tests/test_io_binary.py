@@ -14,7 +14,9 @@ import xarray as xr
 import flowseq
 from flowseq import Grid, make_field
 from flowseq.errors import FieldError, FieldFileError, FlowseqError, FlowseqWarning, OutputExistsError, SequenceError
-from flowseq.io import _frames, hdf5_, netcdf_
+from flowseq.io import hdf5_, netcdf_
+from flowseq.io.reader import open_frames
+from flowseq.io.writer import open_frame_writer
 from flowseq.window import window_slices
 
 # an awkward grid: corners that are not short binary fractions (0.1 + 0.2 != 0.3)
@@ -294,15 +296,22 @@ def test_non_finite_value_is_located(fmt, seq_field, tmp_path):
     seq_field["U_fluid"][2, 1, 2, 0, 1] = np.nan
     path = tmp_path / f"nan.{fmt}"
     _to_netcdf_raw(seq_field, path)
-    cx, cy, cz = (c[i] for c, i in zip(GRID.centers(), (1, 2, 0)))
+    # the one value check of flowseq.source.check_values, naming the file, the frame and its time
     with pytest.raises(
         FieldFileError,
-        match=rf"'U_fluid' component y is nan at cell \(1, 2, 0\) \(centre \({cx:.9g}, {cy:.9g}, {cz:.9g}\)\) in frame 2 \(time 0\.5\)",
+        match=rf"nan\.{fmt}, frame 2 \(time 0\.5\): 'U_fluid' has 1 non-finite values, the first nan in cell \(1, 2, 0\)",
     ):
         read(fmt, path)
     with FORMATS[fmt][2].open_frames(path) as src:  # the other frames are fine
         src.read_frame(1)
-        with pytest.raises(FieldFileError, match=r"in frame 2 \(time 0\.5\)"):
+        with pytest.raises(FieldFileError, match=r"frame 2 \(time 0\.5\)"):
+            src.read_frame(2)
+    # a window counts cells from its own first cell, and says where that is
+    lo, hi = GRID.cell_center(np.ravel_multi_index((1, 1, 0), GRID.shape)), GRID.hi
+    with FORMATS[fmt][2].open_frames(path, window=(lo, hi), halo=0) as src:
+        with pytest.raises(
+            FieldFileError, match=r"frame 2 \(time 0\.5\), cells counted from \(1, 1, 0\): .* in cell \(0, 1, 0\)"
+        ):
             src.read_frame(2)
 
 
@@ -510,7 +519,7 @@ def test_reopen_per_read_gives_the_same(fmt, seq_files, seq_field):
 
 def test_threads_share_a_source(fmt, seq_files, seq_field):
     results, errors = {}, []
-    with _frames.open_frames(seq_files[fmt]) as src:
+    with open_frames(seq_files[fmt]) as src:
 
         def work(i):
             try:
@@ -580,10 +589,10 @@ def test_frame_writer_round_trip(fmt, rng, tmp_path, nframes):
 def test_frame_writer_float32(fmt, rng, tmp_path):
     path = tmp_path / f"w32.{fmt}"
     u = rng.normal(size=GRID.shape + (3,))
-    with _frames.open_frame_writer(path, GRID, {"U_fluid": 3}, dtype="float32") as w:
+    with open_frame_writer(path, GRID, {"U_fluid": 3}, dtype="float32") as w:
         w.write(0.0, {"U_fluid": u})
     assert isinstance(w, FORMATS[fmt][2].FrameWriter)
-    with _frames.open_frames(path) as src:
+    with open_frames(path) as src:
         assert src.variables["U_fluid"].dtype == np.float32
         np.testing.assert_array_equal(src.read_frame(0)["U_fluid"], u.astype(np.float32))
 
@@ -623,10 +632,13 @@ def test_frame_writer_checks(fmt, rng, tmp_path):
             w.write(1.0, {"rho_fluid": rho[:, :, 0]})
         bad = rho.copy()
         bad[3, 0, 1] = np.inf
-        with pytest.raises(FieldError, match=r"variable 'rho_fluid' of frame 1 is inf at cell \(3, 0, 1\)"):
+        with pytest.raises(FieldError, match=r"w\.\w+, frame 1: 'rho_fluid' has 1 non-finite values, the first inf in cell \(3, 0, 1\)"):
+            w.write(1.0, {"rho_fluid": bad})
+        bad[3, 0, 1] = -2.0
+        with pytest.raises(FieldError, match=r"frame 1: 'rho_fluid' is negative \(-2\) in cell \(3, 0, 1\); a density must be >= 0"):
             w.write(1.0, {"rho_fluid": bad})
         w.write(1.0, {"rho_fluid": rho})  # the errors above wrote nothing
-    assert len(_frames.open_frames(path)) == 2
+    assert len(open_frames(path)) == 2
     with pytest.raises(OutputExistsError, match="exists; pass force=True"):
         module.FrameWriter(path, GRID, {"rho_fluid": 1})
     unopened = module.FrameWriter(tmp_path / f"u.{fmt}", GRID, {"rho_fluid": 1})
@@ -642,9 +654,9 @@ def test_open_frames_dispatch_refuses_text(tmp_path):
     path = tmp_path / "U.txt"
     path.write_text("x y z U_x U_y U_z\n0 0 0 1 2 3\n")
     with pytest.raises(FieldFileError, match=r"U\.txt: is not a NetCDF or HDF5 file"):
-        _frames.open_frames(path)
+        open_frames(path)
     with pytest.raises(FieldFileError, match=r"missing\.nc: no such file"):
-        _frames.open_frames(tmp_path / "missing.nc")
+        open_frames(tmp_path / "missing.nc")
 
 
 def test_window_outside_the_file_grid(fmt, seq_files):

@@ -1,13 +1,19 @@
 """Field file formats: read and write any supported file by its kind.
 
-=========  =========================================  ==========================
-format     suffix                                      module
-=========  =========================================  ==========================
-text       anything else (``.txt``, ``.dat``, none)    :mod:`flowseq.io.text`
-CSV        ``.csv`` (needs a column mapping)           :mod:`flowseq.io.csv_`
-NetCDF     ``.nc``, ``.nc4``, ``.cdf``                  :mod:`flowseq.io.netcdf_`
-HDF5       ``.h5``, ``.hdf5``, ``.hdf``                 :mod:`flowseq.io.hdf5_`
-=========  =========================================  ==========================
+=========  ===========================================  ==========================
+format     recognised by (:mod:`flowseq.io.detect`)      module
+=========  ===========================================  ==========================
+NetCDF     magic bytes, ``.nc``, ``.nc4``, ``.cdf``      :mod:`flowseq.io.netcdf_`
+HDF5       magic bytes, ``.h5``, ``.hdf5``, ``.hdf``     :mod:`flowseq.io.hdf5_`
+CSV        ``.csv``, or commas in the first line          :mod:`flowseq.io.csv_`
+text       header ``x y z ...`` (anything else)          :mod:`flowseq.io.text`
+sequence   ``.seq``, or ``<time> <file>`` lines          :mod:`flowseq.seqfile`
+=========  ===========================================  ==========================
+
+The binary formats are read frame by frame (:mod:`flowseq.io.reader`) and
+written frame by frame (:mod:`flowseq.io.writer`) in the layout of
+:mod:`flowseq.io.schema`; the text formats are parsed by
+:mod:`flowseq.io._parse` and binned by :mod:`flowseq.io._binning`.
 """
 
 from __future__ import annotations
@@ -22,44 +28,10 @@ import xarray as xr
 from ..errors import FieldFileError, FlowseqError
 from ..field import DENSITY
 from ..grid import Grid
+from .detect import BINARY_KINDS, suffix_kind
+from .detect import detect as file_kind
 
 __all__ = ["read_field", "write_field", "write_coords", "file_kind", "resolve_grid"]
-
-FileKind = Literal["text", "csv", "netcdf", "hdf5"]
-
-NETCDF_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf")
-HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf", ".he5")
-CSV_SUFFIXES = (".csv",)
-
-#: first bytes of an HDF5 (so netCDF-4) file and of a classic NetCDF file
-HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-CDF_MAGIC = b"CDF"
-
-
-def file_kind(path: str | os.PathLike) -> FileKind:
-    """The format of ``path``: by suffix, else by its first bytes; never raises."""
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if suffix in NETCDF_SUFFIXES:
-        return "netcdf"
-    if suffix in HDF5_SUFFIXES:
-        return "hdf5"
-    if suffix in CSV_SUFFIXES:
-        return "csv"
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(4096)
-    except OSError:
-        return "text"
-    if head.startswith(CDF_MAGIC) or head.startswith(HDF5_MAGIC):
-        return "netcdf"
-    # a comma-separated export whatever its suffix (Fluent writes .txt, .dat or none):
-    # the first line that is neither blank nor a '#' comment has commas
-    for line in head.splitlines()[:20]:
-        line = line.strip()
-        if line and not line.startswith(b"#"):
-            return "csv" if b"," in line else "text"
-    return "text"
 
 
 def resolve_grid(grid=None, region=None, binsize=None) -> Grid | Literal["infer"] | None:
@@ -128,7 +100,7 @@ def read_field(
     windowed = False
     if not Path(path).exists():
         raise FieldFileError("no such file", path)
-    if kind in ("netcdf", "hdf5"):
+    if kind in BINARY_KINDS:
         if grid is not None or region is not None or binsize is not None:
             # the file carries its own grid; a given one must agree with it
             expected = resolve_grid(grid, region, binsize)
@@ -167,7 +139,7 @@ def read_field(
             grid=Grid.from_dataset(ds),
             interpolate=interpolate,
             regular_mesh=regular_mesh,
-        ) if file_kind(rho_file) not in ("netcdf", "hdf5") else read_field(rho_file)
+        ) if file_kind(rho_file) not in BINARY_KINDS else read_field(rho_file)
         if DENSITY not in rho:
             raise FieldFileError(f"density file has no {DENSITY!r} column (header 'x y z {DENSITY}')", rho_file)
         if not Grid.from_dataset(rho).isclose(Grid.from_dataset(ds)):
@@ -189,8 +161,7 @@ def write_field(ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False,
     """
     from . import hdf5_, netcdf_, text
 
-    suffix = Path(path).suffix.lower()
-    kind = "netcdf" if suffix in NETCDF_SUFFIXES else "hdf5" if suffix in HDF5_SUFFIXES else "csv" if suffix in CSV_SUFFIXES else "text"
+    kind = suffix_kind(path)
     if kind == "netcdf":
         netcdf_.write_netcdf(ds, path, force=force, dtype=dtype)
     elif kind == "hdf5":

@@ -7,16 +7,15 @@ It opens every file :func:`flowseq.read_field` reads, with the same keywords:
   ``interpolate=``, ``regular_mesh=``, ``columns=``, ``rho_file=``): read in
   full by :func:`flowseq.read_field`;
 - flowseq NetCDF/HDF5 files: opened lazily (indexing one time reads one
-  frame, or one window), through :mod:`flowseq.io._frames`;
+  frame, or one window), through :mod:`flowseq.io.reader`;
 - sequence index files: handed to :func:`flowseq.sequence.open_sequence`
-  (the hook below), whose ``.dataset`` is returned.
+  whose ``.dataset`` is returned.
 
 ``window=(lo, hi)`` and ``halo=`` select a sub-box for every kind of file.
 """
 
 from __future__ import annotations
 
-import importlib
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -24,64 +23,12 @@ from pathlib import Path
 from xarray.backends import BackendEntrypoint
 
 from ..errors import FieldFileError, FlowseqError
-from . import CDF_MAGIC as _CDF_MAGIC
-from . import HDF5_MAGIC as _HDF5_MAGIC
+from .detect import BINARY_KINDS, detect, identify
 
 __all__ = ["FlowseqBackendEntrypoint"]
 
-
-#: suffixes of sequence index files
-SEQUENCE_SUFFIXES = (".seq",)
-
-#: bytes read by guess_can_open
-_SNIFF_BYTES = 4096
-
-
-def _meaningful_lines(text: str, limit: int = 5) -> list[list[str]]:
-    out = []
-    for line in text.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            out.append(line.split())
-            if len(out) >= limit:
-                break
-    return out
-
-
-def _is_number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
-
-
-def _looks_like_field_text(text: str) -> bool:
-    """The DEM field format: a header line whose first columns are ``x y z``."""
-    lines = _meaningful_lines(text, 1)
-    return bool(lines) and [t.lower() for t in lines[0][:3]] == ["x", "y", "z"]
-
-
-def _looks_like_sequence(text: str) -> bool:
-    """A sequence index: lines ``<time> <U-file> [<rho-file>]`` and optionally ``period <T>``."""
-    lines = _meaningful_lines(text, 3)
-    if not lines:
-        return False
-    for tokens in lines:
-        if tokens[0] == "period":
-            if len(tokens) != 2 or not _is_number(tokens[1]):
-                return False
-        elif not (2 <= len(tokens) <= 3 and _is_number(tokens[0]) and not _is_number(tokens[1])):
-            return False
-    return True
-
-
-def _head(path: Path) -> bytes | None:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(_SNIFF_BYTES)
-    except OSError:
-        return None
+#: the kinds :meth:`FlowseqBackendEntrypoint.guess_can_open` claims (a CSV needs a column mapping)
+_ENGINE_KINDS = ("netcdf", "hdf5", "text", "sequence")
 
 
 def _as_path(filename_or_obj) -> Path:
@@ -107,66 +54,18 @@ def _as_region(region):
     return Block(*vals)
 
 
-# -- sequence hook ----------------------------------------------------------------
-# Sequence index files belong to flowseq.sequence.  If flowseq.sequence or
-# flowseq.seqfile provides ``is_sequence_file(path) -> bool`` it decides what a
-# sequence is; otherwise a file with a SEQUENCE_SUFFIXES suffix, or whose first
-# lines read like an index (``<time> <file>``), is one.  ``open_sequence(path, **keywords)`` must return
-# an object with a ``.dataset`` (a lazy xr.Dataset with a time dimension).
-# Until flowseq.sequence implements it (the placeholder raises
-# NotImplementedError) opening a sequence is a clear error, nothing else.
-
-
-def _sequence_module():
-    try:
-        return importlib.import_module("flowseq.sequence")
-    except ImportError:
-        return None
-
-
-def _sequence_probe():
-    for name in ("flowseq.sequence", "flowseq.seqfile"):
-        try:
-            module = importlib.import_module(name)
-        except ImportError:
-            continue
-        probe = getattr(module, "is_sequence_file", None)
-        if callable(probe):
-            return probe
-    return None
-
-
-def _is_sequence(path: Path) -> bool:
-    probe = _sequence_probe()
-    if probe is not None:
-        try:
-            return bool(probe(path))
-        except NotImplementedError:
-            pass
-    if path.suffix.lower() in SEQUENCE_SUFFIXES:
-        return True
-    head = _head(path)
-    if head is None or head.startswith(_HDF5_MAGIC) or head.startswith(_CDF_MAGIC) or b"\0" in head:
-        return False
-    return _looks_like_sequence(head.decode("utf-8", "replace"))
-
-
 def _open_sequence_dataset(path: Path, **keywords):
-    seq = _sequence_module()
-    opener = getattr(seq, "open_sequence", None) if seq is not None else None
-    if not callable(opener):
-        raise FlowseqError(f"{path} is a sequence index, but this flowseq has no flowseq.sequence.open_sequence")
+    """The lazy dataset of a sequence index, through :func:`flowseq.sequence.open_sequence`."""
+    from .. import sequence
+
     try:
-        sequence = opener(path, **keywords)
+        opened = sequence.open_sequence(path, **keywords)
     except NotImplementedError:
         raise FlowseqError(
             f"{path} is a sequence index, but reading sequences is not available yet in this flowseq "
             "(flowseq.sequence.open_sequence is not implemented)"
         ) from None
-    return sequence.dataset
-
-
-# ---------------------------------------------------------------------------------
+    return opened.dataset
 
 
 class FlowseqBackendEntrypoint(BackendEntrypoint):
@@ -225,15 +124,15 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
         (``periodic``, ``period``, ``extrapolation``,
         ``time_interpolation``) apply to sequence index files only.
         """
-        from . import file_kind, read_field, resolve_grid
-        from ._frames import open_frames
+        from . import read_field, resolve_grid
+        from .reader import open_frames
 
         path = _as_path(filename_or_obj)
         region = _as_region(region)
         if not path.exists():
             raise FieldFileError("no such file", path)
-        kind = file_kind(path)
-        if kind == "text" and _is_sequence(path):
+        kind = detect(path)
+        if kind == "sequence":
             keywords = dict(periodic=periodic, period=period, extrapolation=extrapolation,
                             time_interpolation=time_interpolation)
             for key, value in dict(grid=grid, region=region, binsize=binsize, window=window).items():
@@ -246,7 +145,7 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
             if window is not None:
                 keywords["halo"] = halo
             ds = _open_sequence_dataset(path, **keywords)
-        elif kind in ("netcdf", "hdf5") and rho_file is None and columns is None:
+        elif kind in BINARY_KINDS and rho_file is None and columns is None:
             expected = resolve_grid(grid, region, binsize) if any(v is not None for v in (grid, region, binsize)) else None
             src = open_frames(path, window, halo)
             try:
@@ -274,27 +173,13 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
         return ds
 
     def guess_can_open(self, filename_or_obj) -> bool:
-        """Whether this looks like a flowseq file: magic bytes first, then the suffix; never raises.
+        """Whether this is a flowseq file (:func:`flowseq.io.detect.identify`); never raises.
 
-        True for NetCDF/HDF5 magic (xarray asks its own engines first, so
-        those normally open plain ``.nc`` files), for text whose first line
-        is the DEM header ``x y z ...``, and for sequence indices (suffix
-        ``.seq`` or lines ``<time> <file>``).
+        True for NetCDF/HDF5 (magic bytes, else the suffix; xarray asks its
+        own engines first, so those normally open plain ``.nc`` files), for
+        text whose first line is the DEM header ``x y z ...``, and for
+        sequence indices (suffix ``.seq`` or lines ``<time> <file>``).
         """
-        try:
-            if not isinstance(filename_or_obj, (str, os.PathLike)):
-                return False
-            path = Path(filename_or_obj)
-            head = _head(path)
-            if head:
-                if head.startswith(_HDF5_MAGIC) or head.startswith(_CDF_MAGIC):
-                    return True
-                if b"\0" in head:
-                    return False
-                text = head.decode("utf-8", "replace")
-                if _looks_like_field_text(text) or _looks_like_sequence(text):
-                    return True
-            return path.suffix.lower() in SEQUENCE_SUFFIXES
-        except Exception:
+        if not isinstance(filename_or_obj, (str, os.PathLike)):
             return False
-
+        return identify(filename_or_obj) in _ENGINE_KINDS

@@ -26,8 +26,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ._frames import COORDINATE_NAMES, FrameSource, _Header, sniff, write_dataset
-from ._frames import FrameWriter as _FrameWriterBase
+from .detect import sniff_magic
+from .reader import FrameSource
+from .schema import COORDINATE_NAMES, Header
+from .writer import FrameWriter as _FrameWriterBase
+from .writer import write_dataset
 
 __all__ = ["read_hdf5", "write_hdf5", "open_frames", "HDF5FrameSource", "FrameWriter"]
 
@@ -80,7 +83,7 @@ def _dim_names(dset) -> tuple[str | None, ...]:
 
 
 class HDF5FrameSource(FrameSource):
-    """A :class:`~flowseq.io._frames.FrameSource` over an HDF5 file."""
+    """A :class:`~flowseq.io.reader.FrameSource` over an HDF5 file."""
 
     format = "hdf5"
     format_name = "HDF5"
@@ -100,7 +103,7 @@ class HDF5FrameSource(FrameSource):
         except Exception:
             pass
 
-    def _read_header(self, f) -> _Header:
+    def _read_header(self, f) -> Header:
         import h5py
 
         attrs = _user_attrs(f.attrs)
@@ -137,7 +140,7 @@ class HDF5FrameSource(FrameSource):
                                        0.0 if offset is None else float(np.asarray(offset).reshape(-1)[0]))
                 dtype = np.dtype(np.float64)
             variables[name] = (_dim_names(obj), dtype, vattrs, tuple(obj.shape))
-        return _Header(dims=dims, coords=coords, coord_attrs=coord_attrs, attrs=attrs, variables=variables)
+        return Header(dims=dims, coords=coords, coord_attrs=coord_attrs, attrs=attrs, variables=variables)
 
     def _read_raw(self, f, name: str, key: tuple) -> np.ndarray:
         arr = f[name][key]
@@ -148,12 +151,12 @@ class HDF5FrameSource(FrameSource):
 
 
 def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> FrameSource:
-    """Open an HDF5 field file for frame-by-frame reading; see :func:`flowseq.io._frames.open_frames`.
+    """Open an HDF5 field file for frame-by-frame reading; see :func:`flowseq.io.reader.open_frames`.
 
     A classic (non-HDF5) NetCDF file is handed to
     :func:`flowseq.io.netcdf_.open_frames`.
     """
-    if sniff(path) == "cdf":
+    if sniff_magic(path) == "netcdf":
         from . import netcdf_
 
         return netcdf_.open_frames(path, window, halo, keep_open=keep_open)
@@ -195,7 +198,7 @@ def read_hdf5(path: str | os.PathLike, *, window=None, halo: int = 1, dtype=None
 
 
 class FrameWriter(_FrameWriterBase):
-    """Write an HDF5 field file frame by frame; see :class:`flowseq.io._frames.FrameWriter`."""
+    """Write an HDF5 field file frame by frame; see :class:`flowseq.io.writer.FrameWriter`."""
 
     format_name = "HDF5"
 

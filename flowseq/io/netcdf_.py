@@ -24,8 +24,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ._frames import COORDINATE_NAMES, FrameSource, _Header, sniff, write_dataset
-from ._frames import FrameWriter as _FrameWriterBase
+from .detect import sniff_magic
+from .reader import FrameSource
+from .schema import COORDINATE_NAMES, Header
+from .writer import FrameWriter as _FrameWriterBase
+from .writer import write_dataset
 
 __all__ = ["read_netcdf", "write_netcdf", "open_frames", "NetCDFFrameSource", "FrameWriter", "NETCDF_LOCK"]
 
@@ -41,7 +44,7 @@ _TIME_CHUNK = 512
 
 def _is_plain_hdf5(path) -> bool:
     """An HDF5 file not written by netCDF-C (it lacks ``_NCProperties``): h5py reads it better."""
-    if sniff(path) != "hdf5":
+    if sniff_magic(path) != "hdf5":
         return False
     try:
         import h5py
@@ -53,7 +56,7 @@ def _is_plain_hdf5(path) -> bool:
 
 
 class NetCDFFrameSource(FrameSource):
-    """A :class:`~flowseq.io._frames.FrameSource` over a NetCDF file."""
+    """A :class:`~flowseq.io.reader.FrameSource` over a NetCDF file."""
 
     format = "netcdf"
     format_name = "NetCDF"
@@ -80,7 +83,7 @@ class NetCDFFrameSource(FrameSource):
         except Exception:
             pass
 
-    def _read_header(self, nc) -> _Header:
+    def _read_header(self, nc) -> Header:
         dims = {name: len(d) for name, d in nc.dimensions.items()}
         coords, coord_attrs = {}, {}
         variables = {}
@@ -97,14 +100,14 @@ class NetCDFFrameSource(FrameSource):
                 dtype = np.dtype(np.float64)
             variables[name] = (tuple(var.dimensions), dtype, attrs, tuple(var.shape))
         attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
-        return _Header(dims=dims, coords=coords, coord_attrs=coord_attrs, attrs=attrs, variables=variables)
+        return Header(dims=dims, coords=coords, coord_attrs=coord_attrs, attrs=attrs, variables=variables)
 
     def _read_raw(self, nc, name: str, key: tuple) -> np.ndarray:
         return nc.variables[name][key]
 
 
 def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> FrameSource:
-    """Open a NetCDF field file for frame-by-frame reading; see :func:`flowseq.io._frames.open_frames`.
+    """Open a NetCDF field file for frame-by-frame reading; see :func:`flowseq.io.reader.open_frames`.
 
     An HDF5 file that netCDF-C did not write (no ``_NCProperties``) is
     handed to :func:`flowseq.io.hdf5_.open_frames`.
@@ -153,7 +156,7 @@ def read_netcdf(path: str | os.PathLike, *, window=None, halo: int = 1, dtype=No
 
 
 class FrameWriter(_FrameWriterBase):
-    """Write a NetCDF field file frame by frame; see :class:`flowseq.io._frames.FrameWriter`.
+    """Write a NetCDF field file frame by frame; see :class:`flowseq.io.writer.FrameWriter`.
 
     Examples
     --------

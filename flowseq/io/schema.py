@@ -1,0 +1,316 @@
+"""What a flowseq NetCDF/HDF5 field file looks like, and the check of a file's header against it.
+
+On disk a field is: dimensions ``x``, ``y``, ``z`` (``time`` first for a
+sequence, ``component`` of length 3 last for a vector); coordinate variables
+``x``, ``y``, ``z`` (cell centres), ``time``, ``component``; one variable per
+field; the root attributes ``grid_lo``, ``grid_hi`` (float64) and
+``grid_shape`` (int64) that record the grid bit for bit.  A variable with a
+``time`` dimension is chunked one frame per chunk, a steady one is stored
+contiguously, so a frame is always one contiguous read.
+
+This module holds that layout (:data:`COORDINATE_NAMES`,
+:data:`CANONICAL_DIMS`), what a format module reads from a file before any
+field data (:class:`Header`), the attribute types both formats store
+exactly (:func:`clean_attrs`), and :func:`interpret_header`, which turns a
+header into the grid, times and variable layouts of SPEC §2, so that both
+formats accept and refuse the same files.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import FieldError, FieldFileError, FlowseqWarning, GridError
+from ..field import SPATIAL_DIMS
+from ..grid import Grid
+
+__all__ = [
+    "COORDINATE_NAMES",
+    "CANONICAL_DIMS",
+    "STORAGE_DTYPES",
+    "VariableInfo",
+    "VarLayout",
+    "Header",
+    "clean_attrs",
+    "interpret_header",
+]
+
+#: names reserved for the coordinates of a field file
+COORDINATE_NAMES = ("time", "x", "y", "z", "component")
+
+#: canonical order of the dimensions of a field variable
+CANONICAL_DIMS = ("time", "x", "y", "z", "component")
+
+#: storage types a writer accepts
+STORAGE_DTYPES = ("float32", "float64")
+
+#: the root attributes that record the grid
+GRID_ATTRS = ("grid_lo", "grid_hi", "grid_shape")
+
+#: relative tolerance (of the spacing) between stored coordinates and the grid's centres
+_COORD_RTOL = 1e-6
+
+
+class VariableInfo(NamedTuple):
+    """What a file holds under one variable name."""
+
+    ncomp: int
+    """1 for a scalar, 3 for a vector."""
+    dtype: np.dtype
+    """The type :meth:`FrameSource.read_frame` returns (the stored float type)."""
+    units: str | None
+    """The ``units`` attribute, if any."""
+
+
+@dataclass
+class VarLayout:
+    """How one field variable is stored: its dimensions in file order, components, read type."""
+
+    name: str
+    file_dims: tuple[str, ...]
+    ncomp: int
+    dtype: np.dtype
+    attrs: dict
+    has_time: bool
+
+
+@dataclass
+class Header:
+    """What a format module reads from a file before any field data."""
+
+    dims: dict[str, int]
+    coords: dict[str, np.ndarray]
+    coord_attrs: dict[str, dict]
+    attrs: dict
+    #: name -> (dimension names in file order, or None where unknown; dtype; attrs; shape)
+    variables: dict[str, tuple[tuple[str | None, ...], np.dtype, dict, tuple[int, ...]]] = field(default_factory=dict)
+
+
+# -- attributes ---------------------------------------------------------------
+
+
+def clean_attrs(attrs: Mapping | None, where: str) -> dict:
+    """Attributes in a form both NetCDF and HDF5 store exactly.
+
+    Strings, numbers and 1-D arrays of numbers are kept (numbers as int64 or
+    float64), lists of strings become lists of ``str``, booleans become
+    ``0``/``1``.  Anything else is an error that names the attribute.
+    """
+    out: dict = {}
+    for key, value in (attrs or {}).items():
+        if not isinstance(key, str) or not key or key.startswith("_") or "/" in key:
+            raise FieldError(
+                f"{where}: attribute name {key!r} cannot be stored; use a non-empty string "
+                "that does not start with '_' or contain '/'"
+            )
+        if isinstance(value, str):
+            out[key] = value
+            continue
+        if isinstance(value, (bool, np.bool_)):
+            out[key] = np.int8(int(value))
+            continue
+        if isinstance(value, (list, tuple)) and value and all(isinstance(v, str) for v in value):
+            out[key] = [str(v) for v in value]
+            continue
+        arr = np.asarray(value) if isinstance(value, (list, tuple, np.ndarray, np.generic, int, float)) else None
+        if arr is not None and arr.dtype.kind == "b":
+            arr = arr.astype(np.int8)
+        if arr is None or arr.dtype.kind not in "iuf" or arr.ndim > 1 or (arr.ndim == 1 and arr.size == 0):
+            raise FieldError(
+                f"{where}: attribute {key!r} = {value!r} cannot be stored in NetCDF/HDF5; "
+                "use a string, a number or a 1-D list of numbers"
+            )
+        if arr.dtype.kind in "iu":
+            arr = arr.astype(np.int64)
+        elif arr.dtype != np.float32:
+            arr = arr.astype(np.float64)
+        out[key] = arr[()] if arr.ndim == 0 else arr
+    return out
+
+
+# -- header -> data model -----------------------------------------------------
+
+
+def _infer_dims(shape: tuple[int, ...], dims: dict[str, int], nt: int | None) -> tuple[str, ...] | None:
+    """Dimension names of an array without dimension scales, from its shape (canonical order)."""
+    spatial = tuple(dims.get(d, -1) for d in SPATIAL_DIMS)
+    candidates = []
+    if nt is not None:
+        candidates += [(("time",) + SPATIAL_DIMS + ("component",), (nt,) + spatial + (3,)), (("time",) + SPATIAL_DIMS, (nt,) + spatial)]
+    candidates += [(SPATIAL_DIMS + ("component",), spatial + (3,)), (SPATIAL_DIMS, spatial)]
+    for names, shp in candidates:
+        if tuple(shape) == shp:
+            return names
+    return None
+
+
+def interpret_header(path, header: Header, fmt: str):
+    """Check a file's header against the data model.
+
+    Parameters
+    ----------
+    path : path
+        The file, for messages.
+    header : Header
+        What the format module read.
+    fmt : str
+        The format's name for messages (``"NetCDF"``, ``"HDF5"``).
+
+    Returns
+    -------
+    (grid, times, layouts, attrs, time_attrs)
+        The file's :class:`Grid`; its frame times (float64) or None for a
+        steady file; ``name -> VarLayout`` of the field variables; the
+        global attributes without ``grid_*``; the time coordinate's attributes.
+
+    Raises
+    ------
+    FieldFileError
+        Naming ``path``, for a file that is not a flowseq field or whose grid
+        attributes disagree with its coordinates.
+    """
+    dims = header.dims
+    missing = [d for d in SPATIAL_DIMS if d not in dims]
+    if missing:
+        found = ", ".join(dims) or "none"
+        raise FieldFileError(
+            f"not a flowseq field: no {', '.join(missing)} dimension(s) (dimensions found: {found}); "
+            f"a field {fmt} file has dimensions x, y, z (and time); write one with flowseq.write_field",
+            path,
+        )
+    if "component" in dims and dims["component"] != 3:
+        raise FieldFileError(
+            f"dimension 'component' has length {dims['component']}; a vector field has 3 components (x, y, z)", path
+        )
+    grid = _header_grid(path, header)
+    times, time_attrs = _header_times(path, header)
+    layouts = _header_layouts(path, header, None if times is None else times.size)
+    attrs = {k: v for k, v in header.attrs.items() if not k.startswith("grid_")}
+    return grid, times, layouts, attrs, time_attrs
+
+
+def _header_grid(path, header: Header) -> Grid:
+    """The grid: from the ``grid_*`` attributes if all three are there, else from the centre coordinates."""
+    dims = header.dims
+    gkeys = [k for k in GRID_ATTRS if k in header.attrs]
+    if gkeys and len(gkeys) < 3:
+        absent = [k for k in GRID_ATTRS if k not in gkeys]
+        raise FieldFileError(
+            f"inconsistent grid attributes: has {', '.join(gkeys)} but not {', '.join(absent)}; "
+            "write the file with flowseq.write_field or remove the partial grid attributes",
+            path,
+        )
+    if not gkeys:
+        absent = [ax for ax in SPATIAL_DIMS if ax not in header.coords]
+        if absent:
+            raise FieldFileError(
+                f"not a flowseq field: no grid attributes (grid_lo, grid_hi, grid_shape) and no "
+                f"{', '.join(absent)} coordinate variable(s) to infer the grid from",
+                path,
+            )
+        try:
+            return Grid.from_centers(header.coords["x"], header.coords["y"], header.coords["z"])
+        except (FieldError, GridError) as exc:
+            raise FieldFileError(f"cannot infer the grid from the coordinates: {exc}", path) from None
+    try:
+        grid = Grid(header.attrs["grid_lo"], header.attrs["grid_hi"], np.asarray(header.attrs["grid_shape"]).reshape(-1).tolist())
+    except GridError as exc:
+        raise FieldFileError(f"inconsistent grid attributes: {exc}", path) from None
+    for k, ax in enumerate(SPATIAL_DIMS):
+        if dims[ax] != grid.shape[k]:
+            raise FieldFileError(
+                f"inconsistent grid attributes: grid_shape says {grid.shape[k]} cells along {ax} "
+                f"but dimension {ax} has length {dims[ax]}",
+                path,
+            )
+    centres = grid.centers()
+    h = grid.spacing
+    for k, ax in enumerate(SPATIAL_DIMS):
+        if ax in header.coords:
+            c = header.coords[ax]
+            if c.shape != centres[k].shape or not np.all(np.abs(c - centres[k]) <= _COORD_RTOL * h[k]):
+                worst = int(np.argmax(np.abs(c - centres[k]))) if c.shape == centres[k].shape else 0
+                raise FieldFileError(
+                    f"inconsistent grid attributes: coordinate {ax}[{worst}] = {c[worst]:.9g} but the grid "
+                    f"(grid_lo/grid_hi/grid_shape) puts that cell centre at {centres[k][worst]:.9g}",
+                    path,
+                )
+    return grid
+
+
+def _header_times(path, header: Header) -> tuple[np.ndarray | None, dict]:
+    """The frame times (finite, strictly increasing) and the time coordinate's attributes."""
+    if "time" not in header.dims:
+        return None, {}
+    if "time" not in header.coords:
+        raise FieldFileError("the file has a time dimension but no time coordinate variable", path)
+    times = np.asarray(header.coords["time"], dtype=np.float64)
+    if times.size == 0:
+        raise FieldFileError("the file has a time dimension with no frames in it", path)
+    bad = np.flatnonzero(~np.isfinite(times))
+    if bad.size:
+        raise FieldFileError(f"time of frame {bad[0]} is {times[bad[0]]}; frame times must be finite", path)
+    steps = np.diff(times)
+    if np.any(steps <= 0):
+        k = int(np.flatnonzero(steps <= 0)[0])
+        raise FieldFileError(
+            f"frame times must be strictly increasing: frame {k} has time {times[k]:.9g} and "
+            f"frame {k + 1} has time {times[k + 1]:.9g}",
+            path,
+        )
+    return times, dict(header.coord_attrs.get("time", {}))
+
+
+def _header_layouts(path, header: Header, nt: int | None) -> dict[str, VarLayout]:
+    """The field variables of a header (others are skipped with a warning)."""
+    dims = header.dims
+    layouts: dict[str, VarLayout] = {}
+    skipped = []
+    for name, (vdims, dtype, vattrs, shape) in header.variables.items():
+        if name in COORDINATE_NAMES or len(shape) == 0:
+            continue  # coordinates, and 0-d metadata variables (e.g. a CRS)
+        if any(d is None for d in vdims):
+            inferred = _infer_dims(shape, dims, nt)
+            if inferred is None:
+                skipped.append(f"{name}{tuple(shape)}")
+                continue
+            vdims = inferred
+        for d, n in zip(vdims, shape):
+            if d in dims and dims[d] != n:
+                raise FieldFileError(
+                    f"variable {name!r} has length {n} along {d} but the {d} dimension has length {dims[d]}", path
+                )
+        dset = set(vdims)
+        if len(dset) != len(vdims) or not set(SPATIAL_DIMS) <= dset or not dset <= set(CANONICAL_DIMS):
+            skipped.append(f"{name}{tuple(vdims)}")
+            continue
+        if np.dtype(dtype).kind not in "iuf":
+            skipped.append(f"{name} ({np.dtype(dtype)})")
+            continue
+        rdtype = np.dtype(dtype) if np.dtype(dtype).kind == "f" else np.dtype(np.float64)
+        layouts[name] = VarLayout(
+            name=name,
+            file_dims=tuple(vdims),
+            ncomp=3 if "component" in dset else 1,
+            dtype=rdtype,
+            attrs=dict(vattrs),
+            has_time="time" in dset,
+        )
+    if skipped:
+        warnings.warn(
+            f"{path}: skipped variable(s) that are not fields on the grid: {', '.join(skipped)}",
+            FlowseqWarning,
+            stacklevel=5,
+        )
+    if not layouts:
+        raise FieldFileError(
+            "not a flowseq field: no variable has dimensions (x, y, z) or (x, y, z, component) "
+            f"(variables found: {', '.join(header.variables) or 'none'})",
+            path,
+        )
+    return layouts
