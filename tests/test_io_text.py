@@ -11,7 +11,7 @@ import pytest
 import flowseq
 from flowseq import Block, Grid
 from flowseq.errors import FieldError, FieldFileError, FlowseqError, FlowseqWarning, OutputExistsError
-from flowseq.io import _parse, text
+from flowseq.io import _parse, _tokenize, text
 from flowseq.io._binning import fill_from_neighbours
 
 REF_COORDS = """x y z
@@ -500,7 +500,7 @@ def _random_tokens(rng, n):
 
 def test_parse_numbers_equals_float(rng):
     toks = _random_tokens(rng, 20000)
-    got = _parse.parse_numbers(" ".join(toks))
+    got = _tokenize.parse_numbers(" ".join(toks))
     want = np.array([float(t) for t in toks])
     assert np.array_equal(got.view(np.uint64), want.view(np.uint64))  # bit for bit, signed zeros too
 
