@@ -1,0 +1,60 @@
+"""``flowseq drag``: the drag forces on the particles of a CSV file, at one or several times."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .options import (
+    UserError,
+    add_model_options,
+    add_read_options,
+    add_sequence_options,
+    drag_force,
+    open_field,
+    refuse_existing,
+)
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    """Register ``drag`` on the subcommand set ``sub``."""
+    p = sub.add_parser("drag", help="drag forces on the particles of a CSV file")
+    p.add_argument("field", metavar="FIELD_OR_SEQUENCE")
+    p.add_argument("particles", metavar="PARTICLES.csv", help="CSV with columns x y z vx vy vz radius")
+    p.add_argument("-o", "--output", required=True, help="forces: .csv or .nc")
+    p.add_argument(
+        "--time",
+        type=float,
+        action="append",
+        help="time (needed for a sequence); repeat for several, written as OUTPUT_0000.csv, OUTPUT_0001.csv, ...",
+    )
+    add_read_options(p)
+    add_sequence_options(p)
+    add_model_options(p)
+    p.add_argument("--force", action="store_true", help="overwrite OUTPUT if it exists")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the forces on ``args.particles``: one file, or one per ``--time`` (``OUTPUT_0000``, ...)."""
+    from ..io.particles import read_particles, write_forces
+
+    out = Path(args.output)
+    refuse_existing(out, args.force)
+    field = open_field(args.field, args)
+    drag = drag_force(field, args)
+    pos, vel, rad = read_particles(args.particles)
+    if hasattr(field, "times") and not args.time:
+        raise UserError(f"{args.field} is a transient sequence: give the time(s) with --time T")
+    times = args.time or [None]
+    if len(times) == 1:
+        write_forces(out, pos, drag.compute(pos, vel, rad, time=times[0]), time=times[0], force=args.force)
+    else:
+        for k, t in enumerate(times):
+            path = out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
+            write_forces(path, pos, drag.compute(pos, vel, rad, time=t), time=t, force=args.force)
+        out = out.with_name(f"{out.stem}_NNNN{out.suffix}")
+    print(f"wrote {out}: forces on {len(pos)} particles at {len(times)} time(s)")
+    return 0

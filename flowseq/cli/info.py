@@ -1,0 +1,27 @@
+"""``flowseq info``: describe a field or a sequence (grid, times, variables, memory)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .options import add_read_options, add_sequence_options, open_field
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    """Register ``info`` on the subcommand set ``sub``."""
+    p = sub.add_parser("info", help="describe a field or a sequence")
+    p.add_argument("file", help="field file or sequence file")
+    add_read_options(p)
+    add_sequence_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print :func:`flowseq.info.describe` of ``args.file``."""
+    from ..info import describe
+
+    obj = open_field(args.file, args)
+    print(describe(obj, args.file))
+    return 0

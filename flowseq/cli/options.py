@@ -1,0 +1,321 @@
+"""The command line's shared layer: option groups, their conversion, opening the input, one-line errors.
+
+Every subcommand module (:mod:`~flowseq.cli.convert`, ...) builds its parser
+from the option groups here and turns the parsed options into library calls
+with the helpers here.  A user mistake (a :class:`UserError`, any
+:class:`~flowseq.errors.FlowseqError`, a missing file) is printed by
+:func:`run` as one line ``flowseq: error: ...`` on stderr, with exit status
+:data:`EXIT_USAGE` and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..errors import FlowseqError
+
+__all__ = [
+    "EXIT_USAGE",
+    "UserError",
+    "Parser",
+    "add_grid_options",
+    "add_read_options",
+    "add_sequence_options",
+    "add_model_options",
+    "binsize",
+    "grid_kwargs",
+    "columns",
+    "refuse_existing",
+    "is_sequence",
+    "open_field",
+    "drag_force",
+    "run",
+]
+
+#: exit status of a user mistake
+EXIT_USAGE = 2
+#: exit status after Ctrl-C
+EXIT_INTERRUPTED = 130
+
+#: the block options' metavars
+_BLOCK = ("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI")
+
+
+class UserError(Exception):
+    """A mistake on the command line, reported as one line."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (no usage block)."""
+
+    def error(self, message: str):
+        raise UserError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+# -- option groups -------------------------------------------------------------
+
+
+def add_grid_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+    """``--region`` and ``--binsize``: the grid of a text/CSV input."""
+    g = p.add_argument_group("grid (text/CSV input)")
+    g.add_argument(
+        "--region",
+        nargs=6,
+        type=float,
+        metavar=_BLOCK,
+        required=required,
+        help="block the grid covers (as the DEM 'region block' command)",
+    )
+    g.add_argument(
+        "--binsize",
+        nargs="+",
+        type=float,
+        metavar="B",
+        required=required,
+        help="bin size, one number or three (rounded up to fit a whole number of bins)",
+    )
+
+
+def add_read_options(p: argparse.ArgumentParser) -> None:
+    """The grid options and how to read a text/CSV input."""
+    add_grid_options(p)
+    g = p.add_argument_group("reading text/CSV")
+    g.add_argument("--interpolate", action="store_true", help="average points per bin, fill empty bins from neighbours")
+    g.add_argument(
+        "--scattered",
+        action="store_true",
+        help="points are scattered (e.g. cell centres of an unstructured mesh); implies --interpolate",
+    )
+    g.add_argument("--rho", metavar="FILE", help="separate density file (header 'x y z rho_fluid')")
+    g.add_argument(
+        "--columns",
+        metavar="MAP",
+        help="CSV column mapping NAME=HEADER,... (e.g. x=Points:0,y=Points:1,z=Points:2,U_x=U:0,U_y=U:1,U_z=U:2) "
+        "or a preset name (paraview, fluent)",
+    )
+
+
+def add_sequence_options(p: argparse.ArgumentParser) -> None:
+    """How to open a transient sequence."""
+    g = p.add_argument_group("transient sequences")
+    g.add_argument("--periodic", action="store_true", help="the sequence is periodic in time")
+    g.add_argument("--period", type=float, help="period (default: the sequence file's, else t_last - t_0)")
+    g.add_argument(
+        "--extrapolation", choices=("error", "hold"), default="error", help="outside the covered times (non-periodic)"
+    )
+    g.add_argument(
+        "--time-interpolation", choices=("linear", "cubic"), default="linear", help="blend between frames"
+    )
+
+
+def add_model_options(p: argparse.ArgumentParser) -> None:
+    """The drag model, with the names of the DEM ``fix dragforce/field`` page."""
+    g = p.add_argument_group("drag model (names as on the DEM fix dragforce/field page)")
+    g.add_argument(
+        "--model",
+        default="Schiller_Naumann",
+        help="Schiller_Naumann (default), const_Cd, stokes, dallavalle, haider_levenspiel",
+    )
+    g.add_argument("--Cd", "--cd", dest="cd", type=float, help="drag coefficient for const_Cd")
+    g.add_argument(
+        "--fluid_viscosity", "--fluid-viscosity", dest="fluid_viscosity", type=float, help="kinematic viscosity"
+    )
+    g.add_argument("--fluid_density", "--fluid-density", dest="fluid_density", type=float, help="fluid density")
+    g.add_argument("--sphericity", type=float, help="particle sphericity for haider_levenspiel (default 1)")
+    g.add_argument(
+        "--drag-region",
+        nargs=6,
+        type=float,
+        metavar=_BLOCK,
+        help="block in which particles get a force (default: the whole field)",
+    )
+    g.add_argument("--attenuate", type=float, default=1.0, help="scale factor of the drag")
+    g.add_argument(
+        "--interpolateRun",
+        "--interpolate-run",
+        dest="interpolate_run",
+        choices=("yes", "no"),
+        default="yes",
+        help="trilinear interpolation to the particle (yes) or the bin value (no)",
+    )
+    g.add_argument(
+        "--use_density_field",
+        "--use-density-field",
+        dest="use_density_field",
+        action="store_true",
+        help="use the rho_fluid field instead of --fluid_density",
+    )
+    g.add_argument("--check_mesh", "--check-mesh", dest="check_mesh", action="store_true")
+
+
+# -- options -> library arguments ------------------------------------------------------
+
+
+def binsize(values: Sequence[float] | None) -> float | tuple[float, ...] | None:
+    """``--binsize``: one number, or three."""
+    if values is None:
+        return None
+    if len(values) not in (1, 3):
+        raise UserError(f"--binsize takes one number or three, got {len(values)}")
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def grid_kwargs(args: argparse.Namespace) -> dict:
+    """``region=`` and ``binsize=`` for the readers, or nothing (the grid is inferred)."""
+    from ..regions import Block
+
+    if (args.region is None) != (args.binsize is None):
+        raise UserError("--region and --binsize go together (or give neither to infer the grid from the points)")
+    if args.region is None:
+        return {}
+    return {"region": Block(*args.region), "binsize": binsize(args.binsize)}
+
+
+def columns(spec: str | None) -> str | dict[str, str] | None:
+    """``--columns``: a preset name, or ``NAME=HEADER,...`` as a mapping."""
+    if spec is None:
+        return None
+    if "=" not in spec:
+        return spec
+    mapping = {}
+    for item in spec.split(","):
+        name, sep, header = item.partition("=")
+        if not sep or not name.strip() or not header.strip():
+            raise UserError(f"--columns: {item!r} is not NAME=HEADER")
+        mapping[name.strip()] = header.strip()
+    return mapping
+
+
+def refuse_existing(path: Path, force: bool) -> None:
+    """An existing output is refused unless ``--force`` was given."""
+    if path.exists() and not force:
+        raise UserError(f"{path} exists; pass --force to overwrite it")
+
+
+# -- opening the input -----------------------------------------------------------------
+
+
+def is_sequence(path: str | Path) -> bool:
+    """A sequence file, or a NetCDF/HDF5 file with a ``time`` dimension."""
+    from ..io.detect import BINARY_KINDS, detect
+
+    kind = detect(path)
+    if kind not in BINARY_KINDS:
+        return kind == "sequence"
+    from ..io.reader import open_frames
+
+    with open_frames(path) as src:
+        return src.times is not None
+
+
+def open_field(path: str, args: argparse.Namespace, *, progress: bool = False):
+    """A steady ``xr.Dataset`` or a ``FlowSequence``, from any supported input."""
+    from ..io import read_field
+    from ..io.detect import detect
+    from ..sequence import open_sequence
+
+    if not Path(path).exists():
+        raise UserError(f"{path}: no such file")
+    grid_kw = grid_kwargs(args)
+    scattered = getattr(args, "scattered", False)
+    interpolate = getattr(args, "interpolate", False) or scattered
+    text_like = detect(path) in ("text", "csv")
+    if is_sequence(path):
+        if getattr(args, "rho", None) or getattr(args, "columns", None):
+            raise UserError(
+                f"{path} is a sequence: --rho and --columns apply to one field file; "
+                "name density files on the sequence lines ('<time> <U-file> <rho-file>')"
+            )
+        if text_like and not grid_kw:
+            grid_kw = {"grid": "infer"}
+        return open_sequence(
+            path,
+            periodic=args.periodic or args.period is not None,
+            period=args.period,
+            extrapolation=args.extrapolation,
+            time_interpolation=args.time_interpolation,
+            interpolate=interpolate,
+            regular_mesh=not scattered,
+            **grid_kw,
+        )
+    if text_like and not grid_kw:
+        grid_kw = {"grid": "infer"}
+    return read_field(
+        path,
+        interpolate=interpolate,
+        regular_mesh=not scattered,
+        rho_file=args.rho,
+        columns=columns(args.columns),
+        progress=progress,
+        **grid_kw,
+    )
+
+
+# -- the drag model --------------------------------------------------------------------
+
+
+def _law(args: argparse.Namespace):
+    from ..drag import law_from_options
+
+    if args.fluid_viscosity is None:
+        raise UserError("--fluid_viscosity is required (kinematic viscosity; 0 for the Newton regime)")
+    if args.fluid_density is None and not args.use_density_field:
+        raise UserError("--fluid_density is required unless --use_density_field is given")
+    return law_from_options(
+        args.model,
+        cd=args.cd,
+        fluid_viscosity=args.fluid_viscosity,
+        fluid_density=args.fluid_density if args.fluid_density is not None else 0.0,
+        sphericity=args.sphericity,
+    )
+
+
+def drag_force(field, args: argparse.Namespace):
+    """The ``DragForce`` the model options describe, over ``field``."""
+    from ..field import field_grid
+    from ..force import DragForce
+    from ..regions import Block
+
+    grid = field.grid if hasattr(field, "times") else field_grid(field)
+    if args.drag_region:
+        region = Block(*args.drag_region)
+    else:
+        region = Block(grid.lo[0], grid.hi[0], grid.lo[1], grid.hi[1], grid.lo[2], grid.hi[2])
+    return DragForce(
+        field,
+        _law(args),
+        region=region,
+        attenuate=args.attenuate,
+        interpolate_run=args.interpolate_run == "yes",
+        check_mesh=args.check_mesh,
+        use_density_field=args.use_density_field,
+    )
+
+
+# -- running -------------------------------------------------------------------------------
+
+
+def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse ``argv``, run the chosen command, and turn a user mistake into one line; the exit status."""
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_USAGE
+        return args.func(args)
+    except (UserError, FlowseqError) as exc:
+        print(f"flowseq: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+        print(f"flowseq: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("flowseq: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
