@@ -183,6 +183,19 @@ def test_convert_sequence_round_trips(sequence_file, tmp_path, capsys):
     seq.close()
 
 
+def test_info_on_a_sequence_of_text_frames_infers_the_grid(tmp_path, capsys):
+    grid = flowseq.Grid((0, 0, 0), (1, 1, 1), (4, 4, 2))
+    for k in range(2):
+        u = np.full(grid.shape + (3,), float(k))
+        flowseq.write_field(flowseq.make_field(grid, {"U_fluid": u}), tmp_path / f"U_{k}.txt")
+    path = tmp_path / "frames.txt"  # no .seq suffix: the first line says it is an index
+    path.write_text("0.0 U_0.txt\n0.5 U_1.txt\n")
+    assert main(["info", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "transient sequence of 2 frames" in text
+    assert "grid: 4 x 4 x 2 cells (32), lo (0), hi (1), spacing (0.25 0.25 0.5)" in text
+
+
 def test_drag_on_a_sequence_needs_a_time(sequence_file, tmp_path, capsys):
     particles = tmp_path / "p.csv"
     particles.write_text("x,y,z,vx,vy,vz,radius\n0.5,0.5,0.5,0,0,0,0.001\n")

@@ -214,7 +214,7 @@ def is_sequence(path: str | Path) -> bool:
 def open_field(path: str, args: argparse.Namespace, *, progress: bool = False):
     """A steady ``xr.Dataset`` or a ``FlowSequence``, from any supported input."""
     from ..io import read_field
-    from ..io.detect import detect
+    from ..io.detect import BINARY_KINDS, detect
     from ..sequence import open_sequence
 
     if not Path(path).exists():
@@ -222,7 +222,8 @@ def open_field(path: str, args: argparse.Namespace, *, progress: bool = False):
     grid_kw = grid_kwargs(args)
     scattered = getattr(args, "scattered", False)
     interpolate = getattr(args, "interpolate", False) or scattered
-    text_like = detect(path) in ("text", "csv")
+    # text, CSV and a sequence index (whose frames may be text) have no grid of their own
+    text_like = detect(path) not in BINARY_KINDS
     if is_sequence(path):
         if getattr(args, "rho", None) or getattr(args, "columns", None):
             raise UserError(
