@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import FieldFileError
 from ._tokenize import ERR_EMPTY, ERR_NCOLS, ERR_NONE, ERR_OVERFLOW, byte_classes, convert_slow, parse_rows
+from .detect import is_number
 
 __all__ = [
     "CHUNK_BYTES",
@@ -77,20 +78,12 @@ def _describe_token(token: str) -> str:
         value = float(token)
     except ValueError:
         fortran = token.replace("D", "e").replace("d", "e")
-        if fortran != token and _is_float(fortran):
+        if fortran != token and is_number(fortran):
             return f"{token!r} is not a number (a Fortran exponent? write {fortran!r})"
         return f"{token!r} is not a number"
     if not math.isfinite(value):
         return f"value {token!r} is not finite; every value must be a finite number"
     return f"{token!r} is not a plain decimal number"
-
-
-def _is_float(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
 
 
 class _Pool:

@@ -50,6 +50,7 @@ __all__ = [
     "sniff_magic",
     "suffix_kind",
     "read_head",
+    "is_number",
 ]
 
 #: the formats flowseq reads
@@ -90,7 +91,8 @@ _BOM = "\ufeff"
 # -- the first meaningful line ---------------------------------------------------
 
 
-def _is_number(token: str) -> bool:
+def is_number(token: str) -> bool:
+    """Whether ``float(token)`` accepts ``token`` (a header word, a time, a file name?)."""
     try:
         float(token)
     except ValueError:
@@ -116,7 +118,7 @@ def _is_sequence_line(line: str, tokens: list[str]) -> bool:
     """
     if tokens[0].lower() == PERIOD_KEYWORD:
         return True
-    return 2 <= len(tokens) <= 3 and _is_number(tokens[0]) and not _is_number(tokens[1])
+    return 2 <= len(tokens) <= 3 and is_number(tokens[0]) and not is_number(tokens[1])
 
 
 #: (kind, test of the first meaningful line and its tokens), in order

@@ -36,6 +36,7 @@ from ..grid import Grid
 from . import _binning
 from ._atomic import atomic_output
 from ._parse import RowReader, read_first_line
+from .detect import is_number
 
 __all__ = ["read_text", "read_header", "parse_header", "write_text", "write_coords", "COORDINATE_COLUMNS"]
 
@@ -92,7 +93,7 @@ def parse_header(line: str, path=None, line_no: int | None = None) -> list[tuple
             groups.append((name, list(range(col, col + n))))
             col += n
         return groups
-    bad = [w for w in rest if _is_number(w)]
+    bad = [w for w in rest if is_number(w)]
     if bad:
         raise FieldFileError(
             f"the header has the number {bad[0]!r} where a column name was expected; write component "
@@ -104,14 +105,6 @@ def parse_header(line: str, path=None, line_no: int | None = None) -> list[tuple
         return group_columns(rest)
     except FieldError as exc:
         raise FieldFileError(str(exc), path, line_no) from None
-
-
-def _is_number(word: str) -> bool:
-    try:
-        float(word)
-    except ValueError:
-        return False
-    return True
 
 
 def read_header(path: str | os.PathLike) -> list[tuple[str, int]]:
