@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flowseq import Grid
-from flowseq.io import _frames, hdf5_, netcdf_
+from flowseq.io import hdf5_, netcdf_, writer
 
 
 def best(fn, repeat: int) -> float:
@@ -60,7 +60,7 @@ def main(argv=None) -> None:
         paths = {"NetCDF": tmp / "seq.nc", "HDF5": tmp / "seq.h5"}
         for label, path in paths.items():
             t0 = time.perf_counter()
-            with _frames.open_frame_writer(path, grid, {"U_fluid": 3, "rho_fluid": 1}, nframes=args.frames,
+            with writer.open_frame_writer(path, grid, {"U_fluid": 3, "rho_fluid": 1}, nframes=args.frames,
                                            dtype=np.dtype(dtype).name) as w:
                 for k in range(args.frames):
                     w.write(float(k), {"U_fluid": u + k, "rho_fluid": rho})

@@ -32,7 +32,7 @@ import numpy as np
 import flowseq
 from flowseq.field import make_field
 from flowseq.grid import Grid
-from flowseq.io._frames import open_frame_writer
+from flowseq.io.writer import open_frame_writer
 from flowseq.sequence import open_sequence, sequence_from_dataset
 
 SPACING = 0.1

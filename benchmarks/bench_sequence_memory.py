@@ -30,7 +30,7 @@ import numpy as np
 
 def make_frames(folder: Path, nframes: int, cells: int) -> tuple[Path, Path, int]:
     from flowseq.grid import Grid
-    from flowseq.io._frames import open_frame_writer
+    from flowseq.io.writer import open_frame_writer
 
     grid = Grid((0, 0, 0), (1, 1, 1), (cells,) * 3)
     rng = np.random.default_rng(0)

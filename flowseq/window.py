@@ -5,7 +5,7 @@ cells of a grid that cover it, adds ``halo`` cells on every side (so that
 trilinear sampling near the box edges still has both neighbours), clips to
 the grid, and returns the sub-grid with the index slices into the full grid.
 :func:`select_window` applies that to an in-memory dataset; the NetCDF/HDF5
-frame sources (:mod:`flowseq.io._frames`) use the slices to read only the
+frame sources (:mod:`flowseq.io.reader`) use the slices to read only the
 hyperslab from disk.
 """
 
