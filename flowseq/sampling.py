@@ -28,7 +28,6 @@ from .kernels import args as _args
 from .kernels import sample as _ks
 from .kernels._jit import run
 from .status import N_CODES, NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error
-from .particles import as_points
 from .source import as_source, pack_frames
 from .time_interp import as_time
 

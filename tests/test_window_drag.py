@@ -96,7 +96,7 @@ def test_in_memory_window_is_bit_identical(rng, h):
 def write_sequence(tmp_path, rng, h, nt=6):
     grid, ds = make_case(rng, h)
     frames = []
-    for k in range(nt):
+    for _ in range(nt):
         f = ds.copy(deep=True)
         f["U_fluid"].values[:] = rng.normal(0.0, 0.5, size=grid.shape + (3,))
         frames.append(f)

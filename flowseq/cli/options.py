@@ -113,11 +113,13 @@ def add_sequence_options(p: argparse.ArgumentParser) -> None:
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """The drag model, with the names of the DEM ``fix dragforce/field`` page."""
+    from ..drag import LAW_CHOICES
+
     g = p.add_argument_group("drag model (names as on the DEM fix dragforce/field page)")
     g.add_argument(
         "--model",
-        default="Schiller_Naumann",
-        help="Schiller_Naumann (default), const_Cd, stokes, dallavalle, haider_levenspiel",
+        default=LAW_CHOICES[0],
+        help=", ".join(f"{name} (default)" if k == 0 else name for k, name in enumerate(LAW_CHOICES)),
     )
     g.add_argument("--Cd", "--cd", dest="cd", type=float, help="drag coefficient for const_Cd")
     g.add_argument(

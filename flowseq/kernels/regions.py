@@ -10,9 +10,9 @@ from __future__ import annotations
 from numba import njit
 
 from ..regions import _SURFACE_RTOL, BLOCK, CONE, CYLINDER, SPHERE
-from ._jit import JIT, SCALAR
+from ._jit import SCALAR
 
-__all__ = ['inside', 'region_inside']
+__all__ = ["inside"]
 
 
 @njit(**SCALAR)
@@ -56,9 +56,3 @@ def inside(code, p, x, y, z):
         rr = p[3] * (1.0 + _SURFACE_RTOL) + _SURFACE_RTOL
         return dx * dx + dy * dy + dz * dz <= rr * rr
     return False
-
-
-@njit(**JIT)
-def regioninside(code, prm, x, y, z):
-    """Whether ``(x, y, z)`` lies in the region ``(code, prm)``, ``prm`` its 8 ``kernel_params``."""
-    return inside(code, (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7]), x, y, z)
