@@ -656,7 +656,7 @@ def test_a_negative_density_frame_is_an_error(tmp_path):
     ds = make_field(grid, {"U_fluid": np.zeros((2,) + grid.shape + (3,)), "rho_fluid": np.stack([np.ones(grid.shape), rho])},
                     time=[0.0, 1.0])
     seq = sequence_from_dataset(ds)
-    with pytest.raises(SequenceError, match=r"frame 1 \(t=1\): rho_fluid is negative \(-5\) in cell \(1, 0, 1\)"):
+    with pytest.raises(SequenceError, match=r"frame 1 \(t=1\): 'rho_fluid' is negative \(-5\) in cell \(1, 0, 1\)"):
         seq.at(0.5)
     seq.close()
 
@@ -666,6 +666,6 @@ def test_a_nan_in_an_in_memory_sequence_is_an_error():
     u = np.zeros((2,) + grid.shape + (3,))
     u[0, 0, 1, 0, 2] = np.nan
     seq = sequence_from_dataset(make_field(grid, {"U_fluid": u}, time=[0.0, 1.0]))
-    with pytest.raises(SequenceError, match=r"frame 0 \(t=0\): U_fluid has a non-finite value in cell \(0, 1, 0\)"):
+    with pytest.raises(SequenceError, match=r"frame 0 \(t=0\): 'U_fluid' has 1 non-finite values, the first nan in cell \(0, 1, 0\)"):
         seq.frame(0)
     seq.close()

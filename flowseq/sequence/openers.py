@@ -1,0 +1,161 @@
+"""Opening a sequence: :func:`open_sequence` (files) and :func:`sequence_from_dataset` (a dataset).
+
+Each opener picks the frame store (:mod:`flowseq.sequence.stores`), builds the
+:class:`~flowseq.sequence.FlowSequence` and hands it the opener and the
+arguments it was called with, which is what the sequence pickles as.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+import xarray as xr
+
+from ..errors import FlowseqError, SequenceError
+from ..grid import Grid
+from ..time_interp import Extrapolation, TimeInterpolation, check_option
+from .core import Blend, FlowSequence
+from .stores import ListStore, MemoryStore, MultiTimeStore, Store
+
+__all__ = ["open_sequence", "sequence_from_dataset"]
+
+
+def open_sequence(
+    path: str | os.PathLike,
+    *,
+    periodic: bool = False,
+    period: float | None = None,
+    extrapolation: Extrapolation = "error",
+    time_interpolation: TimeInterpolation = "linear",
+    grid: Grid | Literal["infer"] | None = None,
+    region=None,
+    binsize=None,
+    interpolate: bool = False,
+    regular_mesh: bool = True,
+    cache_frames: int | None = None,
+    prefetch: bool = True,
+    window=None,
+    halo: int = 1,
+    check_periodic: bool | float = False,
+    blend: Blend = "auto",
+    check_headers: bool = False,
+) -> FlowSequence:
+    """Open a transient sequence lazily (SPEC §4).
+
+    Parameters
+    ----------
+    path : path
+        A sequence file (``<time> <U-file> [<rho-file>]`` per line, optional
+        ``period <T>``), or a NetCDF/HDF5 file with a ``time`` dimension.
+    periodic : bool
+        The flow repeats in time (``is_periodic_in_time``).
+    period : float, optional
+        Period [time]; default: the sequence file's ``period`` line (or the
+        file's ``period`` attribute), else ``t_last - t_0``.  Longer than
+        ``t_last - t_0`` adds a virtual closing frame (last blends into first).
+    extrapolation : {"error", "hold"}
+        Non-periodic: a time outside the frames raises, or uses the nearest end frame.
+    time_interpolation : {"linear", "cubic"}
+        Linear blend of the two bracketing frames, or a cubic through four.
+    grid, region, binsize, interpolate, regular_mesh :
+        Text frames: the grid their points go to (``grid=Grid``, ``"infer"``,
+        or ``region`` + ``binsize``) and the reader's modes (see
+        :func:`flowseq.read_field`).
+    cache_frames : int, optional
+        Frames held in memory at most (default 3 linear, 5 cubic: one blend
+        plus a prefetch).
+    prefetch : bool
+        Load the next frame in the background while time moves.
+    window : (lo, hi), optional
+        Read only the cells covering this box plus ``halo`` cells.
+    check_periodic : bool or float
+        Periodic with the default period: warn (``FlowseqWarning``) when the
+        last frame differs from the first by more than this relative
+        tolerance (``True``: 1e-6).  Loads those two frames.
+    blend : {"auto", "kernel", "grid"}
+        Where frames are blended for ``DragForce``/``frames_at``: per
+        particle in the fused kernel (2 or 4 frames handed over), or once
+        per time over the whole grid, handing over one frame (faster with
+        many particles, notably for the cubic; one more frame of memory).
+        ``"auto"`` (default) picks the grid when the caller passes
+        ``npoints`` >= a tenth of the cells, else the kernel.
+    check_headers : bool
+        Sequence file: read the header of every frame file at opening, so that
+        a frame on another grid (NetCDF/HDF5) or without a variable of frame 0
+        is reported now rather than when it is first loaded.  Costs one header
+        read per frame (about a millisecond each).
+
+    Returns
+    -------
+    FlowSequence
+        Nothing is loaded yet (except for text frames on ``grid="infer"``,
+        whose grid is read from frame 0 when first asked for).  It pickles
+        as the absolute path and these options (``check_periodic`` aside):
+        unpickled, it is opened again.
+    """
+    from ..io import file_kind
+    from ..seqfile import read_sequence_file
+
+    check_option("extrapolation", extrapolation, Extrapolation)
+    check_option("time_interpolation", time_interpolation, TimeInterpolation)
+    p = Path(path)
+    if not p.exists():
+        raise SequenceError(f"{p}: no such sequence file")
+    if p.is_dir():
+        raise SequenceError(f"{p} is a folder; give the sequence file (or a NetCDF/HDF5 file with a time dimension)")
+    if file_kind(p) in ("netcdf", "hdf5"):
+        if region is not None or binsize is not None:
+            raise FlowseqError(f"{p} carries its own grid; region= and binsize= are for text frames")
+        store: Store = MultiTimeStore(p, window=window, halo=halo, grid=grid)
+    else:
+        index = read_sequence_file(p)
+        store = ListStore(index, grid=grid, region=region, binsize=binsize, interpolate=interpolate,
+                          regular_mesh=regular_mesh, window=window, halo=halo)
+        if check_headers:
+            store.check_headers()
+    # what the sequence pickles as; the periodicity check, which loads two frames, was made here, once
+    keywords = dict(
+        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
+        grid=grid, region=region, binsize=binsize, interpolate=interpolate, regular_mesh=regular_mesh,
+        cache_frames=cache_frames, prefetch=prefetch, window=window, halo=halo, check_periodic=False, blend=blend,
+        check_headers=check_headers,
+    )
+    try:
+        seq = FlowSequence(store, periodic=periodic, period=period, extrapolation=extrapolation,
+                           time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
+                           check_periodic=check_periodic, blend=blend,
+                           opened_with=(open_sequence, (os.path.abspath(p),), keywords))
+    except BaseException:
+        store.close()
+        raise
+    return seq
+
+
+def sequence_from_dataset(
+    ds: xr.Dataset,
+    *,
+    periodic: bool = False,
+    period: float | None = None,
+    extrapolation: Extrapolation = "error",
+    time_interpolation: TimeInterpolation = "linear",
+    cache_frames: int | None = None,
+    prefetch: bool = True,
+    check_periodic: bool | float = False,
+    blend: Blend = "auto",
+) -> FlowSequence:
+    """A :class:`FlowSequence` over an in-memory (or dask/lazy) dataset with a ``time`` dimension.
+
+    Same options as :func:`open_sequence`; a ``period`` attribute of ``ds``
+    plays the part of the sequence file's ``period`` line.  The sequence
+    pickles with ``ds`` itself.
+    """
+    keywords = dict(
+        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
+        cache_frames=cache_frames, prefetch=prefetch, check_periodic=False, blend=blend,
+    )
+    return FlowSequence(MemoryStore(ds), periodic=periodic, period=period, extrapolation=extrapolation,
+                        time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
+                        check_periodic=check_periodic, blend=blend,
+                        opened_with=(sequence_from_dataset, (ds,), keywords))
