@@ -20,7 +20,8 @@ period a virtual closing node at ``t_0 + period`` (frame 0 again) follows the
 last frame.  Time is wrapped as ``t_0 + (t - t_0) mod period`` in float64
 (:func:`wrap_time`), exact for any ``t``.
 
-:func:`blend_arrays` applies such terms to whole frames (one pass, numba).
+:func:`blend_arrays` applies such terms to whole frames (one pass, the numba
+kernel of :mod:`flowseq.kernels.blend`).
 """
 
 from __future__ import annotations
@@ -30,9 +31,9 @@ from collections.abc import Sequence
 from typing import Literal, get_args
 
 import numpy as np
-from numba import njit, prange
 
 from .errors import FlowseqError, SequenceError, TimeRangeError
+from .kernels.blend import blend_flat
 
 __all__ = [
     "Extrapolation",
@@ -461,36 +462,8 @@ def _merge(terms: list[tuple[int, float]]) -> list[tuple[int, float]]:
 
 
 # -- blending arrays ---------------------------------------------------------------
-#: below this many values a blend runs on one thread (no parallel dispatch cost)
-BLEND_PARALLEL_MIN = 1 << 21
-
-
-@njit(parallel=True, nogil=True, cache=True)
-def _blend_flat_parallel(out, a0, a1, a2, a3, w, k):  # pragma: no cover - compiled
-    """``out = sum_j w[j] a_j`` over the first ``k`` (2..4) flat arrays, in one parallel pass."""
-    for i in prange(out.size):
-        v = w[0] * a0[i] + w[1] * a1[i]
-        if k > 2:
-            v += w[2] * a2[i]
-            if k > 3:
-                v += w[3] * a3[i]
-        out[i] = v
-
-
-@njit(nogil=True, cache=True)
-def _blend_flat_serial(out, a0, a1, a2, a3, w, k):  # pragma: no cover - compiled
-    """Serial twin of :func:`_blend_flat_parallel` for small arrays."""
-    for i in range(out.size):
-        v = w[0] * a0[i] + w[1] * a1[i]
-        if k > 2:
-            v += w[2] * a2[i]
-            if k > 3:
-                v += w[3] * a3[i]
-        out[i] = v
-
-
 def blend_arrays(terms: Sequence[tuple[float, np.ndarray]]) -> np.ndarray:
-    """``sum_k w_k a_k`` of equally shaped arrays, in float64 (one parallel pass).
+    """``sum_k w_k a_k`` of equally shaped arrays, in float64 (one pass, parallel on large arrays).
 
     Parameters
     ----------
@@ -519,8 +492,7 @@ def blend_arrays(terms: Sequence[tuple[float, np.ndarray]]) -> np.ndarray:
     w = np.zeros(4)
     w[:k] = [float(t[0]) for t in terms]
     out = np.empty(arrays[0].size, dtype=np.float64)
-    kernel = _blend_flat_parallel if out.size >= BLEND_PARALLEL_MIN else _blend_flat_serial
-    kernel(out, arrays[0], arrays[1], arrays[2], arrays[3], w, k)
+    blend_flat(out, arrays, w, k)
     return out.reshape(shape)
 
 

@@ -252,3 +252,25 @@ def test_cubic_periodic_uses_neighbours_across_the_wrap():
     expected = w[0] * values[1] + w[1] * values[2] + w[2] * values[0] + w[3] * values[1]
     assert blend(virt, values, 3.5) == pytest.approx(expected, abs=1e-14)
     assert blend(virt, values, 3.5 - 4.0 * 1000) == pytest.approx(expected, abs=1e-9)
+
+
+# -- the blend kernel ----------------------------------------------------------------
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_blend_kernel_serial_and_parallel_are_one_body(k):
+    from flowseq.kernels.blend import blend_flat_parallel, blend_flat_serial
+
+    # one body compiled twice, under two names (numba's disk cache keys entries by name, not by options)
+    assert blend_flat_serial.py_func.__code__ is blend_flat_parallel.py_func.__code__
+    assert blend_flat_serial.py_func.__qualname__ != blend_flat_parallel.py_func.__qualname__
+    assert blend_flat_parallel.targetoptions.get("parallel") and not blend_flat_serial.targetoptions.get("parallel")
+    rng = np.random.default_rng(k)
+    arrays = [rng.normal(size=1000) for _ in range(4)]
+    w = np.zeros(4)
+    w[:k] = rng.uniform(-1.0, 2.0, k)
+    expected = w[0] * arrays[0] + w[1] * arrays[1]
+    for j in range(2, k):
+        expected = expected + w[j] * arrays[j]
+    for kernel in (blend_flat_serial, blend_flat_parallel):
+        out = np.empty(1000)
+        kernel(out, *arrays, w, k)
+        np.testing.assert_array_equal(out, expected)
