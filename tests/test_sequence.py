@@ -1,9 +1,14 @@
-"""Transient sequences: opening, time blending, periodicity, laziness, prefetch, convert (flowseq.sequence)."""
+"""Transient sequences: opening, time blending, periodicity, laziness, prefetch, convert, pickling (flowseq.sequence)."""
 
 from __future__ import annotations
 
+import os
+import pickle
+import subprocess
+import sys
 import threading
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -669,3 +674,181 @@ def test_a_nan_in_an_in_memory_sequence_is_an_error():
     with pytest.raises(SequenceError, match=r"frame 0 \(t=0\): 'U_fluid' has 1 non-finite values, the first nan in cell \(0, 1, 0\)"):
         seq.frame(0)
     seq.close()
+
+
+# -- pickling ----------------------------------------------------------------------------
+#: what a sequence gives, collected the same way here and in a fresh process
+COLLECT = """
+import numpy as np
+
+def collect(seq, times):
+    out = {"times": seq.times, "period": np.nan if seq.period is None else seq.period, "loads": seq.stats.loads,
+           "grid": np.concatenate([seq.grid.lo, seq.grid.hi, seq.grid.shape])}
+    for i in range(len(seq)):
+        for name, var in seq.frame(i).data_vars.items():
+            out[f"frame{i}|{name}"] = var.values
+    for t in times:
+        for npoints in (None, 10**6):  # blended in the kernel (the frames handed over), or on the grid
+            for k, (w, arrays) in enumerate(seq.frames_at(t, npoints=npoints)):
+                out[f"t{t!r}|{npoints}|{k}|weight"] = np.float64(w)
+                for name, a in arrays.items():
+                    out[f"t{t!r}|{npoints}|{k}|{name}"] = a
+    return out
+"""
+
+FRESH_SEQUENCE = COLLECT + """
+import pickle, sys
+
+with open(sys.argv[1], "rb") as f:
+    seq = pickle.load(f)
+np.savez(sys.argv[2], **collect(seq, [float(t) for t in sys.argv[3].split(",")]))
+print(repr(seq.times.tolist()))
+"""
+
+FRESH_DRAG = """
+import pickle, sys
+import numpy as np
+
+with open(sys.argv[1], "rb") as f:
+    drag = pickle.load(f)
+p = np.load(sys.argv[2])
+out = {}
+for t in p["times"]:
+    out[f"force|{t!r}"] = drag.compute(p["pos"], p["vel"], p["rad"], time=float(t))
+    out[f"fluid|{t!r}"] = drag.fluid_velocity(p["pos"], time=float(t))
+np.savez(sys.argv[3], **out)
+"""
+
+
+def _collect(seq, times):
+    ns: dict = {}
+    exec(COLLECT, ns)
+    return ns["collect"](seq, times)
+
+
+def _run_fresh(script: str, *args, cwd: Path) -> str:
+    """Run ``script`` in a new Python process (in another folder), with this flowseq first on its path."""
+    root = Path(flowseq.__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")])))
+    cwd.mkdir(exist_ok=True)
+    proc = subprocess.run([sys.executable, "-c", script, *map(str, args)], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def _assert_same(got, expected):
+    assert sorted(got) == sorted(expected)
+    for key, value in expected.items():
+        assert got[key].dtype == np.asarray(value).dtype, key
+        np.testing.assert_array_equal(got[key], value, err_msg=key, strict=True)
+
+
+@pytest.mark.parametrize(
+    "kind",
+    [pytest.param("sequence-file", id="sequence-file-text-frames"), pytest.param("multi-time", id="multi-time-netcdf")],
+)
+def test_pickled_sequence_is_the_same_sequence_in_a_fresh_process(tmp_path, monkeypatch, kind):
+    monkeypatch.chdir(tmp_path)  # opened by a relative path; unpickled in another folder
+    if kind == "sequence-file":
+        write_sequence(tmp_path, TIMES, fmt="txt", period=3.0)
+        seq = open_sequence("seq.txt", grid=GRID, periodic=True, time_interpolation="cubic", cache_frames=6,
+                            prefetch=False, blend="auto")
+        times = [0.25, 1.0, 2.7, -4.1]
+    else:
+        flowseq.write_field(memory_sequence(TIMES).dataset.load(), tmp_path / "all.nc")
+        seq = open_sequence("all.nc", window=((0.6, 0.2, 0.1), (1.6, 1.2, 0.9)), halo=1, extrapolation="hold",
+                            blend="auto")
+        times = [0.25, 1.5, 1.8, 9.0]
+    with seq:
+        (tmp_path / "seq.pkl").write_bytes(pickle.dumps(seq))
+        expected = _collect(seq, times)
+    printed = _run_fresh(FRESH_SEQUENCE, tmp_path / "seq.pkl", tmp_path / "got.npz", ",".join(map(repr, times)),
+                         cwd=tmp_path / "elsewhere")
+    assert printed.strip() == repr(TIMES)
+    assert expected["loads"] == 0  # nothing was loaded before collecting, on either side
+    with np.load(tmp_path / "got.npz") as got:
+        _assert_same(dict(got), expected)
+
+
+def test_pickled_drag_over_a_sequence_gives_the_same_forces_in_a_fresh_process(tmp_path, rng):
+    p = write_sequence(tmp_path, TIMES, ufun=quadratic_u)
+    law = flowseq.SchillerNaumann(fluid_viscosity=1e-3, fluid_density=1000.0)
+    pos = rng.uniform([0.0, 0.0, 0.0], [2.0, 1.5, 1.0], (500, 3))
+    vel = rng.normal(size=(500, 3))
+    rad = rng.uniform(1e-4, 2e-3, 500)
+    times = np.array([0.0, 0.3, 1.2, 5.9])
+    with open_sequence(p, periodic=True, time_interpolation="cubic") as seq:
+        drag = flowseq.DragForce(seq, law, region=flowseq.Cylinder("z", 1.0, 0.75, 0.6, 0.1, 0.9),
+                                 use_density_field=True)
+        (tmp_path / "drag.pkl").write_bytes(pickle.dumps(drag))
+        expected = {}
+        for t in times:
+            expected[f"force|{t!r}"] = drag.compute(pos, vel, rad, time=float(t))
+            expected[f"fluid|{t!r}"] = drag.fluid_velocity(pos, time=float(t))
+    assert any((f == 0).all() for f in expected[f"force|{times[1]!r}"])  # some particles outside the cylinder
+    np.savez(tmp_path / "particles.npz", pos=pos, vel=vel, rad=rad, times=times)
+    _run_fresh(FRESH_DRAG, tmp_path / "drag.pkl", tmp_path / "particles.npz", tmp_path / "got.npz",
+               cwd=tmp_path / "elsewhere")
+    with np.load(tmp_path / "got.npz") as got:
+        _assert_same(dict(got), expected)
+
+
+def test_pickled_sequence_is_opened_afresh(nc_seq):
+    with open_sequence(nc_seq, periodic=True, period=3.0, time_interpolation="cubic", cache_frames=7,
+                       prefetch=False, blend="grid") as seq:
+        seq.at(0.7)
+        back = pickle.loads(pickle.dumps(seq))
+        try:
+            assert back is not seq and back._cache is not seq._cache and back._memo_lock is not seq._memo_lock
+            assert back.stats.loads == 0 and seq.stats.loads > 0
+            assert (back.period, back.time_interpolation, back.blend, back.cache_frames) == (3.0, "cubic", "grid", 7)
+            assert back._cache.prefetch_enabled is False
+            assert back.grid == seq.grid and np.array_equal(back.times, seq.times)
+            xr.testing.assert_identical(back.at(0.7), seq.at(0.7))
+        finally:
+            back.close()
+
+
+def test_pickled_memory_sequence_travels_with_its_dataset():
+    seq = memory_sequence(TIMES, periodic=True, extrapolation="error")
+    back = pickle.loads(pickle.dumps(seq))
+    assert back.period == 2.0 and back.source == "<dataset>" and back.stats.loads == 0
+    for t in (0.1, 1.9, 3.3):
+        xr.testing.assert_identical(back.at(t), seq.at(t))
+
+
+def test_check_periodic_is_not_repeated_on_unpickling(tmp_path):
+    p = write_sequence(tmp_path, [0.0, 1.0, 2.0], rhofun=None)  # last != first: opening warns
+    with pytest.warns(FlowseqWarning, match="should be the same state as the first"):
+        seq = open_sequence(p, periodic=True, check_periodic=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        back = pickle.loads(pickle.dumps(seq))
+    assert back.stats.loads == 0
+    back.close()
+    seq.close()
+
+
+def test_pickled_sequence_whose_file_changed_is_refused(tmp_path):
+    path = tmp_path / "all.nc"
+    flowseq.write_field(memory_sequence(TIMES).dataset.load(), path)
+    with open_sequence(path) as seq:
+        blob = pickle.dumps(seq)
+    flowseq.write_field(memory_sequence([0.0, 0.5, 1.5, 2.5]).dataset.load(), path, force=True)
+    with pytest.raises(SequenceError, match=r"all.nc: the sequence reopened after pickling differs from the one "
+                                            r"pickled: its 4 frame times differ from the 4 pickled"):
+        pickle.loads(blob)
+    path.unlink()
+    with pytest.raises(SequenceError, match=r"all.nc: no such sequence file") as info:
+        pickle.loads(blob)
+    assert "its files must be at the same absolute path" in " ".join(getattr(info.value, "__notes__", []))
+
+
+def test_a_sequence_built_from_a_store_does_not_pickle():
+    from flowseq.sequence.core import FlowSequence
+    from flowseq.sequence.stores import MemoryStore
+
+    seq = FlowSequence(MemoryStore(memory_sequence(TIMES).dataset.load()))
+    with pytest.raises(SequenceError, match=r"cannot pickle .*: it was built from a frame store directly"):
+        pickle.dumps(seq)
