@@ -4,7 +4,7 @@ The reference for every dask result is the same computation done in one
 call in this process (``DragForce.compute`` / ``flowseq.track`` over all the
 particles): particles are independent, so the chunked answers must be equal
 bit for bit.  One LocalCluster (2 worker processes, 1 thread each) serves the
-whole module, so the recipes really cross a process boundary.
+whole module, so the pickled drags really cross a process boundary.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import inspect
 import os
 import pickle
 import sys
-import types
 
 import numpy as np
 import pytest
@@ -27,15 +26,8 @@ import dask  # noqa: E402
 import dask.array as da  # noqa: E402
 
 from flowseq import MRF, Block, Cylinder, DragForce, Grid, SchillerNaumann, make_field, open_sequence, track  # noqa: E402
-from flowseq.distributed import (  # noqa: E402
-    DragRecipe,
-    SequenceRecipe,
-    client_for,
-    compute_dask,
-    is_dask_collection,
-    recipe_for,
-    track_dask,
-)
+from flowseq.distributed import client_for, compute_dask, is_dask_collection, track_dask  # noqa: E402
+from flowseq.distributed.shipping import HELD, Shipment, shipment_of  # noqa: E402
 from flowseq.errors import FlowseqError, OutputExistsError, ParticleInputError, SequenceError  # noqa: E402
 from flowseq.io._frames import open_frame_writer  # noqa: E402
 from flowseq.sequence import sequence_from_dataset  # noqa: E402
@@ -61,11 +53,9 @@ def client():
 
 @pytest.fixture(autouse=True)
 def _drop_rebuilt():
-    """Close what a test rebuilt from recipes in this process (sequences keep files and a thread)."""
+    """Close what a test unpickled from shipments in this process (sequences keep files and a thread)."""
     yield
-    from flowseq.distributed import _BUILT
-
-    _BUILT.clear()
+    HELD.clear()
 
 
 @pytest.fixture(scope="module")
@@ -160,15 +150,20 @@ def test_compute_dask_periodic_sequence(client, seq_drag, t):
     assert np.array_equal(forces.compute(), ref)
 
 
-def test_workers_rebuild_the_drag_once(client, seq_drag):
-    pos, vel, rad = _particles(400, seed=2)
-    p = da.from_array(pos, chunks=(100, 3))
-    for t in (0.1, 0.2, 0.3):
-        compute_dask(seq_drag, p, vel, rad, time=t).compute()
-    token = recipe_for(seq_drag).token
-    built = client.run(lambda: list(__import__("flowseq.distributed").distributed._BUILT._items))
-    assert any(token in keys for keys in built.values())
-    assert all(keys.count(token) <= 1 for keys in built.values())
+def test_workers_unpickle_the_drag_once(client, seq_path):
+    # 3 calls of 4 chunks each on 2 workers: each worker process unpickles the drag (reopens its sequence) once
+    with open_sequence(seq_path, periodic=True) as seq:
+        drag = DragForce(seq, LAW, region=DRAG_REGION)
+        pos, vel, rad = _particles(400, seed=2)
+        p = da.from_array(pos, chunks=(100, 3))
+        for t in (0.1, 0.2, 0.3):
+            assert np.array_equal(compute_dask(drag, p, vel, rad, time=t).compute(), drag.compute(pos, vel, rad, time=t))
+        token = shipment_of(drag).token
+        built = client.run(lambda: __import__("flowseq.distributed.shipping").distributed.shipping.HELD.built[token])
+        assert sum(built.values()) >= 1 and all(n <= 1 for n in built.values()), built
+        held = client.run(lambda: __import__("flowseq.distributed.shipping").distributed.shipping.HELD.tokens())
+        assert any(token in tokens for tokens in held.values())
+        assert len(shipment_of(drag)._ticket.futures) == 1  # scattered once for the three calls
 
 
 @pytest.mark.skipif(
@@ -245,41 +240,53 @@ def test_missing_dask_is_explained(monkeypatch):
 
 
 # ---------------------------------------------------------------------------
-# recipes (pickled and rebuilt in this process)
+# shipping: plain pickling, unpickled once per process (here, in this process)
 
 
 def _roundtrip(drag):
-    return pickle.loads(pickle.dumps(recipe_for(drag))).build()
+    return pickle.loads(pickle.dumps(shipment_of(drag))).drag()
 
 
-def test_recipe_is_made_once_per_drag(steady_drag):
-    rec = recipe_for(steady_drag)
-    assert recipe_for(steady_drag) is rec and isinstance(rec, DragRecipe)
-    assert rec.build() is steady_drag  # in its own process the original is used
+def test_shipment_token_is_one_per_drag_and_unpickled_once_per_process(steady_drag):
+    shipment = shipment_of(steady_drag)
+    assert isinstance(shipment, Shipment) and shipment_of(steady_drag).token == shipment.token
+    assert shipment.drag() is steady_drag  # in its own process the original is used
     rebuilt = _roundtrip(steady_drag)
     assert rebuilt is not steady_drag and _roundtrip(steady_drag) is rebuilt  # once per process
+    assert HELD.built[shipment.token] == 1
     pos, vel, rad = _particles(50)
     assert np.array_equal(rebuilt.compute(pos, vel, rad), steady_drag.compute(pos, vel, rad))
 
 
-def test_recipe_of_windowed_sequence(seq_path):
+def test_a_factory_runs_once_per_process(grid):
+    calls = []
+
+    def factory():
+        calls.append(1)
+        return DragForce(make_field(grid, {"U_fluid": _velocity(grid, 1)}), LAW, region=REGION)
+
+    shipment = shipment_of(factory)
+    assert shipment.factory and shipment.drag() is shipment.drag() and len(calls) == 1
+    assert shipment_of(factory).token != shipment.token  # a factory is shipped anew with each call
+
+
+def test_windowed_sequence_drag_pickles(seq_path):
     seq = open_sequence(seq_path, periodic=True, window=((0.2, 0.2, 0.2), (0.6, 0.7, 0.8)), halo=1)
     drag = DragForce(seq, LAW, region=Block(0.25, 0.55, 0.25, 0.65, 0.25, 0.75))
     try:
-        rec = recipe_for(drag)
-        assert isinstance(rec.field, SequenceRecipe) and rec.field.options["halo"] == 0
-        rebuilt = _roundtrip(drag)
+        rebuilt = pickle.loads(pickle.dumps(drag))
         assert rebuilt.grid.isclose(seq.grid) and rebuilt.grid.shape == seq.grid.shape != (8, 8, 8)
-        assert rebuilt.source.period == PERIOD
+        assert rebuilt.source.period == PERIOD and rebuilt.source is not seq
         pos, vel, rad = _particles(300, seed=12)
         pos = 0.25 + 0.3 * pos
         for t in (0.3, 1.4):
             assert np.array_equal(rebuilt.compute(pos, vel, rad, time=t), drag.compute(pos, vel, rad, time=t))
+        rebuilt.source.close()
     finally:
         seq.close()
 
 
-def test_recipe_of_sequence_file_listing_frames(tmp_path, grid):
+def test_drag_over_a_sequence_file_listing_frames_pickles(tmp_path, grid):
     for k, t in enumerate(TIMES):
         with open_frame_writer(tmp_path / f"f{k}.nc", grid, {"U_fluid": 3}) as w:
             w.write(t, {"U_fluid": _velocity(grid, 20 + k)})
@@ -297,7 +304,7 @@ def test_recipe_of_sequence_file_listing_frames(tmp_path, grid):
         seq.close()
 
 
-def test_recipe_refuses_a_changed_file(tmp_path, grid):
+def test_shipped_drag_refuses_a_changed_file(tmp_path, grid):
     path = tmp_path / "seq.nc"
     for times, force in ((TIMES, False), ((0.0, 0.5, 2.0), True)):
         with open_frame_writer(path, grid, {"U_fluid": 3}, force=force) as w:
@@ -305,48 +312,42 @@ def test_recipe_refuses_a_changed_file(tmp_path, grid):
                 w.write(t, {"U_fluid": _velocity(grid, k)})
         if not force:
             seq = open_sequence(path)
-            blob = pickle.dumps(recipe_for(DragForce(seq, LAW, region=REGION)))
+            blob = pickle.dumps(shipment_of(DragForce(seq, LAW, region=REGION)))
     try:
-        with pytest.raises(SequenceError, match="differs from the client's: its 3 frame times differ"):
-            pickle.loads(blob).build()
+        with pytest.raises(SequenceError, match="differs from the one pickled: its 3 frame times differ"):
+            pickle.loads(blob).drag()
     finally:
         seq.close()
 
 
-def test_recipe_errors(tmp_path, grid, seq_path):
-    with pytest.raises(FlowseqError, match="expected a flowseq.DragForce, got str"):
-        recipe_for("drag")
-    with pytest.raises(FlowseqError, match="SequenceRecipe kind must be 'file' or 'dataset', got 'url'"):
-        SequenceRecipe("url", "http://x", {}, {})
+def test_shipping_errors(tmp_path, grid, seq_path):
+    with pytest.raises(FlowseqError, match="drag must be a flowseq.DragForce or a zero-argument callable returning a DragForce, got str"):
+        shipment_of("drag")
+    pos, vel, rad = _particles(10)
+    with pytest.raises(FlowseqError, match="compute_dask needs a flowseq.DragForce, got str"):
+        compute_dask("drag", da.from_array(pos, chunks=5), vel, rad)
     copy = tmp_path / "gone.nc"
     copy.write_bytes(seq_path.read_bytes())
     seq = open_sequence(copy, periodic=True)
     try:
-        blob = pickle.dumps(recipe_for(DragForce(seq, LAW, region=REGION)))
+        blob = pickle.dumps(shipment_of(DragForce(seq, LAW, region=REGION)))
     finally:
         seq.close()
     copy.unlink()
     with pytest.raises(SequenceError, match="no such sequence file") as info:
-        pickle.loads(blob).build()
-    assert "must see the sequence's files at the same absolute path" in " ".join(getattr(info.value, "__notes__", []))
+        pickle.loads(blob).drag()  # unpickled lazily: the error comes from the task that needs the drag
+    assert "its files must be at the same absolute path" in " ".join(getattr(info.value, "__notes__", []))
+    # an in-memory sequence travels with its dataset
     ds = make_field(grid, {"U_fluid": np.stack([_velocity(grid, k) for k in range(3)])}, time=list(TIMES))
-    mem = sequence_from_dataset(ds)
-    try:
-        rec = SequenceRecipe.from_sequence(mem)
-        assert rec.kind == "dataset" and rec.build().times.tolist() == list(TIMES)
-        store, cache = mem._store, mem._cache
-        try:
-            # a store of another kind (what a future in-memory or remote source might be)
-            mem._store = types.SimpleNamespace(grid=store.grid, variables=store.variables, source="<custom>")
-            with pytest.raises(SequenceError, match="its frames come from a SimpleNamespace, not a file"):
-                SequenceRecipe.from_sequence(mem)
-            mem._store, mem._cache = store, None  # internals renamed: say so instead of an AttributeError
-            with pytest.raises(SequenceError, match="cannot tell how .* was opened, so dask workers cannot"):
-                SequenceRecipe.from_sequence(mem)
-        finally:
-            mem._store, mem._cache = store, cache
-    finally:
-        mem.close()
+    mem = DragForce(sequence_from_dataset(ds), LAW, region=REGION)
+    assert _roundtrip(mem).source.times.tolist() == list(TIMES)
+    # a sequence built from a frame store directly does not record how to open it: it cannot travel
+    from flowseq.sequence.core import FlowSequence
+    from flowseq.sequence.stores import MemoryStore
+
+    bare = DragForce(FlowSequence(MemoryStore(ds)), LAW, region=REGION)
+    with pytest.raises(SequenceError, match="cannot pickle .*: it was built from a frame store directly"):
+        pickle.dumps(shipment_of(bare))
 
 
 # ---------------------------------------------------------------------------
@@ -435,9 +436,9 @@ def test_local_workers_run_one_numba_thread(client):
     def threads():
         import numba
 
-        from flowseq.distributed import _kernel_guard
+        from flowseq.distributed._tasks import kernel_guard
 
-        with _kernel_guard():  # what every flowseq task runs its kernels under
+        with kernel_guard():  # what every flowseq task runs its kernels under
             return os.environ.get("FLOWSEQ_NUMBA_THREADS"), numba.get_num_threads()
 
     assert client.submit(threads, pure=False).result() == ("1", 1)
