@@ -115,18 +115,18 @@ def open_sequence(
                           regular_mesh=regular_mesh, window=window, halo=halo)
         if check_headers:
             store.check_headers()
-    # what the sequence pickles as; the periodicity check, which loads two frames, was made here, once
-    keywords = dict(
-        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
-        grid=grid, region=region, binsize=binsize, interpolate=interpolate, regular_mesh=regular_mesh,
-        cache_frames=cache_frames, prefetch=prefetch, window=window, halo=halo, check_periodic=False, blend=blend,
-        check_headers=check_headers,
-    )
+    options = {
+        "periodic": periodic, "period": period, "extrapolation": extrapolation,
+        "time_interpolation": time_interpolation, "cache_frames": cache_frames, "prefetch": prefetch, "blend": blend,
+    }
+    # what the sequence pickles as (the periodicity check, which loads two frames, is made here, once)
+    keywords = {
+        **options, "grid": grid, "region": region, "binsize": binsize, "interpolate": interpolate,
+        "regular_mesh": regular_mesh, "window": window, "halo": halo, "check_headers": check_headers,
+    }
     try:
-        seq = FlowSequence(store, periodic=periodic, period=period, extrapolation=extrapolation,
-                           time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
-                           check_periodic=check_periodic, blend=blend,
-                           opened_with=(open_sequence, (os.path.abspath(p),), keywords))
+        seq = FlowSequence(store, check_periodic=check_periodic,
+                           opened_with=(open_sequence, (os.path.abspath(p),), keywords), **options)
     except BaseException:
         store.close()
         raise
@@ -151,11 +151,10 @@ def sequence_from_dataset(
     plays the part of the sequence file's ``period`` line.  The sequence
     pickles with ``ds`` itself.
     """
-    keywords = dict(
-        periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation,
-        cache_frames=cache_frames, prefetch=prefetch, check_periodic=False, blend=blend,
-    )
-    return FlowSequence(MemoryStore(ds), periodic=periodic, period=period, extrapolation=extrapolation,
-                        time_interpolation=time_interpolation, cache_frames=cache_frames, prefetch=prefetch,
-                        check_periodic=check_periodic, blend=blend,
-                        opened_with=(sequence_from_dataset, (ds,), keywords))
+    options = {
+        "periodic": periodic, "period": period, "extrapolation": extrapolation,
+        "time_interpolation": time_interpolation, "cache_frames": cache_frames, "prefetch": prefetch, "blend": blend,
+    }
+    # pickled as the dataset and these options (the periodicity check, which loads two frames, is made here, once)
+    return FlowSequence(MemoryStore(ds), check_periodic=check_periodic,
+                        opened_with=(sequence_from_dataset, (ds,), options), **options)
