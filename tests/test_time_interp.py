@@ -259,7 +259,7 @@ def test_cubic_periodic_uses_neighbours_across_the_wrap():
 def test_blend_kernel_serial_and_parallel_are_one_body(k):
     from flowseq.kernels.blend import blend_flat_parallel, blend_flat_serial
 
-    # one body compiled twice, under two names (numba's disk cache keys entries by name, not by options)
+    # one body compiled twice (kernels._jit.twins), under two names: numba caches by name, not by options
     assert blend_flat_serial.py_func.__code__ is blend_flat_parallel.py_func.__code__
     assert blend_flat_serial.py_func.__qualname__ != blend_flat_parallel.py_func.__qualname__
     assert blend_flat_parallel.targetoptions.get("parallel") and not blend_flat_serial.targetoptions.get("parallel")

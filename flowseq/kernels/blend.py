@@ -1,27 +1,28 @@
 """The time blend of whole frames: ``out = sum_j w_j a_j`` over flat arrays, in one pass.
 
-One kernel body, :func:`_blend_flat`, compiled twice: in parallel
-(:func:`blend_flat_parallel`, ``prange`` over threads) and serially
-(:func:`blend_flat_serial`, where numba runs ``prange`` as ``range``), for
-arrays too small to pay the parallel dispatch.  :func:`blend_flat` picks one
-by size.  The time rule (which frames, which weights) is
-:mod:`flowseq.time_interp`'s; this module only sums.
+One kernel body, :func:`_blend_flat`, compiled twice by
+:func:`~flowseq.kernels._jit.twins`: in parallel (:func:`blend_flat_parallel`,
+``prange`` over threads) and serially (:func:`blend_flat_serial`, where numba
+runs ``prange`` as ``range``), for arrays too small to pay the parallel
+dispatch.  :func:`blend_flat` picks one by size (a blend loops over values,
+not particles: its threshold is its own, :data:`BLEND_PARALLEL_MIN`).  The
+time rule (which frames, which weights) is :mod:`flowseq.time_interp`'s;
+this module only sums.
 """
 
 from __future__ import annotations
 
-import types
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from ._jit import twins
 
 __all__ = ["BLEND_PARALLEL_MIN", "blend_flat", "blend_flat_parallel", "blend_flat_serial"]
 
 #: below this many values a blend runs on one thread (no parallel dispatch cost)
 BLEND_PARALLEL_MIN = 1 << 21
-
-_JIT = dict(nogil=True, cache=True)
 
 
 def _blend_flat(out, a0, a1, a2, a3, w, k):  # pragma: no cover - compiled
@@ -35,25 +36,8 @@ def _blend_flat(out, a0, a1, a2, a3, w, k):  # pragma: no cover - compiled
         out[i] = v
 
 
-def _compile(fn: Callable, suffix: str, **options) -> Callable:
-    """``fn`` compiled with ``options`` under the name ``fn.__name__ + suffix``.
-
-    numba's on-disk cache names an entry by the function's qualified name and
-    bytecode, not by its compile options, so the serial and the parallel
-    compilation of one body must carry different names, or one would load
-    the other's machine code from the cache.
-    """
-    twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
-    twin.__qualname__ = fn.__qualname__ + suffix
-    twin.__module__ = fn.__module__
-    twin.__doc__ = fn.__doc__
-    return njit(**options)(twin)
-
-
-#: :func:`_blend_flat` on numba's threads
-blend_flat_parallel = _compile(_blend_flat, "_parallel", parallel=True, **_JIT)
-#: :func:`_blend_flat` on the calling thread
-blend_flat_serial = _compile(_blend_flat, "_serial", **_JIT)
+#: :func:`_blend_flat` on the calling thread, and on numba's threads
+blend_flat_serial, blend_flat_parallel = twins(_blend_flat)
 
 
 def blend_flat(out: np.ndarray, arrays: Sequence[np.ndarray], weights: np.ndarray, k: int) -> None:
