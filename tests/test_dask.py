@@ -29,7 +29,7 @@ from flowseq import MRF, Block, Cylinder, DragForce, Grid, SchillerNaumann, make
 from flowseq.distributed import client_for, compute_dask, is_dask_collection, track_dask  # noqa: E402
 from flowseq.distributed.shipping import HELD, Shipment, shipment_of  # noqa: E402
 from flowseq.errors import FlowseqError, OutputExistsError, ParticleInputError, SequenceError  # noqa: E402
-from flowseq.io._frames import open_frame_writer  # noqa: E402
+from flowseq.io.writer import open_frame_writer  # noqa: E402
 from flowseq.sequence import sequence_from_dataset  # noqa: E402
 
 LAW = SchillerNaumann(fluid_viscosity=1e-3, fluid_density=1000.0)

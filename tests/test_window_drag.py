@@ -108,7 +108,7 @@ def write_sequence(tmp_path, rng, h, nt=6):
 
 @pytest.mark.parametrize("h", SPACINGS)
 @pytest.mark.parametrize("time_interpolation", ["linear", "cubic"])
-@pytest.mark.parametrize("blend", ["kernel", "grid"])
+@pytest.mark.parametrize("blend", ["kernel", "grid", "auto"])
 def test_transient_window_is_bit_identical(tmp_path, rng, h, time_interpolation, blend):
     grid, path = write_sequence(tmp_path, rng, h)
     lo, hi = window_box(grid)
@@ -116,7 +116,9 @@ def test_transient_window_is_bit_identical(tmp_path, rng, h, time_interpolation,
     whole = flowseq.open_sequence(path, **opts)
     part = flowseq.open_sequence(path, window=(lo, hi), halo=1, **opts)
     assert part.grid.parent == grid
-    pos, vel, radii = particles_in(rng, lo, hi, n=300)
+    # auto: 60 particles are >= 0.1 x the window's cells (about 280) but < 0.1 x the whole grid's (882): the
+    # choice follows the whole grid, so both blend per particle
+    pos, vel, radii = particles_in(rng, lo, hi, n=60 if blend == "auto" else 300)
     region = whole_block(grid)
     dw = flowseq.DragForce(whole, MODEL, region=region)
     dp = flowseq.DragForce(part, MODEL, region=region)

@@ -37,7 +37,7 @@ def convert_sequence(
     progress : bool
         Show a tqdm progress bar.
     """
-    from ..io._frames import open_frame_writer
+    from ..io.writer import open_frame_writer
 
     out_path = Path(out_path)
     variables = dict(seq._store.variables)

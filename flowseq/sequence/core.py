@@ -248,7 +248,9 @@ class FlowSequence:
         when there are more particles than about a tenth of the cells, at the
         cost of one more frame of memory.  ``blend="auto"`` (default) does so
         when ``npoints >= 0.1 * ncells`` and hands over the frames otherwise
-        (also when ``npoints`` is not given).
+        (also when ``npoints`` is not given).  ``ncells`` is the *whole*
+        grid's (a window's parent's), so that a window and the whole field
+        make the same choice for the same particles and agree bit for bit.
         """
         names = self._names(names)
         terms = self._axis.terms(time)
@@ -257,7 +259,7 @@ class FlowSequence:
         if len(terms) > 1 and (
             self.blend == "grid"
             or (self.blend == "auto" and npoints is not None
-                and npoints >= AUTO_GRID_POINTS_PER_CELL * self.grid.ncells)
+                and npoints >= AUTO_GRID_POINTS_PER_CELL * self.grid.root.ncells)
         ):
             return [(1.0, self._grid_blend(time, terms, frames, names))]
         out = [(w, {n: frames[f][n] for n in names}) for f, w in terms]

@@ -151,7 +151,7 @@ class MultiTimeStore(Store):
     """Frames of one NetCDF/HDF5 file with a ``time`` dimension."""
 
     def __init__(self, path: Path, window=None, halo: int = 1, grid=None):
-        from ..io._frames import open_frames
+        from ..io.reader import open_frames
 
         self.source = str(path)
         self._src = open_frames(path, window=window, halo=halo)
@@ -244,7 +244,7 @@ class ListStore(Store):
     @contextlib.contextmanager
     def _snapshot(self, i: int, path: Path):
         """The open NetCDF/HDF5 frame file ``path`` of entry ``i``, refused if it holds several times."""
-        from ..io._frames import open_frames
+        from ..io.reader import open_frames
 
         src = open_frames(path, window=self._window, halo=self._halo)
         try:
@@ -267,7 +267,7 @@ class ListStore(Store):
     def check_headers(self) -> None:
         """Read the header of every frame file now; a frame on another grid (binary
         frames) or with other variables is an error naming it."""
-        from ..io._frames import open_frames
+        from ..io.reader import open_frames
 
         ref_vars = {n for n in self.variables if n != DENSITY or self.index.entries[0].rho_path is None}
         for i, e in enumerate(self.index.entries):
@@ -316,7 +316,7 @@ class ListStore(Store):
     def _read_binary(self, i: int) -> tuple[Grid, Frame]:
         """Entry ``i`` whose velocity file is NetCDF/HDF5 (its density file of any format)."""
         from ..io import read_field
-        from ..io._frames import open_frames
+        from ..io.reader import open_frames
 
         e = self.index.entries[i]
         with self._snapshot(i, e.u_path) as src:
