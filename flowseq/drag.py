@@ -29,8 +29,8 @@ import math
 
 import numpy as np
 
-from .kernels import laws as _k
 from .errors import FlowseqError, as_number
+from .kernels import laws as _k
 
 __all__ = [
     "DragLaw",

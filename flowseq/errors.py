@@ -9,6 +9,7 @@ time) and what to do about it.
 from __future__ import annotations
 
 import math
+from typing import get_args
 
 __all__ = [
     "FlowseqError",
@@ -25,6 +26,7 @@ __all__ = [
     "ScriptError",
     "FlowseqWarning",
     "as_number",
+    "check_option",
 ]
 
 
@@ -86,6 +88,21 @@ class ScriptError(FlowseqError):
 
 class FlowseqWarning(UserWarning):
     """Something was done that the user may not have intended."""
+
+
+def check_option(name: str, value, alias) -> str:
+    """Check ``value`` against the choices of the ``typing.Literal`` ``alias``.
+
+    Raises
+    ------
+    FlowseqError
+        When ``value`` is not one of the choices; the message lists them.
+    """
+    choices = get_args(alias)
+    if value not in choices:
+        listed = ", ".join(repr(c) for c in choices)
+        raise FlowseqError(f"{name}={value!r} is not a valid choice; use one of {listed}")
+    return value
 
 
 def as_number(name: str, value, *, error: type[FlowseqError] = FlowseqError, nonnegative: bool = False) -> float:

@@ -17,15 +17,11 @@ This module holds
 from __future__ import annotations
 
 import sys
-from typing import Literal
 import warnings
+from typing import Literal
 
 import numpy as np
 
-from .kernels import args as _args
-from .kernels import drag as _kd
-from .kernels._jit import run
-from .kernels.mrf import MRF_ROW, mrf_row
 from .drag import DragLaw
 from .errors import (
     FieldError,
@@ -36,13 +32,17 @@ from .errors import (
     ParticleInputError,
     RegionError,
     as_number,
+    check_option,
 )
 from .field import DENSITY, VELOCITY
-from .time_interp import as_time, check_option
 from .grid import Grid
+from .kernels import args as _args
+from .kernels import drag as _kd
+from .kernels._jit import run
+from .kernels.mrf import MRF_ROW, mrf_row
 from .particles import as_points, check_out, fmt_point, particle_arrays
-from .source import Frames, as_source, pack_frames
 from .regions import Region
+from .source import Frames, as_source, pack_frames
 from .status import (
     ERROR_ORDER,
     MESH_CHECK,
@@ -53,6 +53,7 @@ from .status import (
     STATUS_DTYPE,
     first_error,
 )
+from .time_interp import as_time
 
 # the per-call flag slots of the kernels' parameter vector (flowseq.kernels.args)
 _WANT_FLUID = 44  # drag pass: also write the fluid velocity

@@ -28,17 +28,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal, get_args
+from typing import Literal
 
 import numpy as np
 
-from .errors import FlowseqError, SequenceError, TimeRangeError
+from .errors import FlowseqError, SequenceError, TimeRangeError, as_number, check_option
 from .kernels.blend import blend_flat
 
 __all__ = [
     "Extrapolation",
     "TimeInterpolation",
-    "check_option",
     "wrap_time",
     "linear_weights",
     "cubic_weights",
@@ -59,21 +58,6 @@ TimeInterpolation = Literal["linear", "cubic"]
 TIME_RTOL = 1e-9
 
 _EPS = np.finfo(np.float64).eps
-
-
-def check_option(name: str, value, alias) -> str:
-    """Check ``value`` against the choices of the ``typing.Literal`` ``alias``.
-
-    Raises
-    ------
-    FlowseqError
-        When ``value`` is not one of the choices; the message lists them.
-    """
-    choices = get_args(alias)
-    if value not in choices:
-        listed = ", ".join(repr(c) for c in choices)
-        raise FlowseqError(f"{name}={value!r} is not a valid choice; use one of {listed}")
-    return value
 
 
 def wrap_time(t: float, t0: float, period: float) -> float:
@@ -498,12 +482,4 @@ def blend_arrays(terms: Sequence[tuple[float, np.ndarray]]) -> np.ndarray:
 
 def as_time(time) -> float | None:
     """``time`` as a finite float (``None`` stays ``None``); a :class:`FlowseqError` otherwise."""
-    if time is None:
-        return None
-    try:
-        t = float(time)
-    except (TypeError, ValueError):
-        raise FlowseqError(f"time must be a number, got {time!r}") from None
-    if not math.isfinite(t):
-        raise FlowseqError(f"time must be finite, got {time!r}")
-    return t
+    return None if time is None else as_number("time", time)

@@ -13,9 +13,9 @@ from typing import Literal
 
 import xarray as xr
 
-from ..errors import FlowseqError, SequenceError
+from ..errors import FlowseqError, SequenceError, check_option
 from ..grid import Grid
-from ..time_interp import Extrapolation, TimeInterpolation, check_option
+from ..time_interp import Extrapolation, TimeInterpolation
 from .core import Blend, FlowSequence
 from .stores import ListStore, MemoryStore, MultiTimeStore, Store
 
