@@ -28,9 +28,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .kernels import laws as _k
 from .errors import FlowseqError, as_number
+from .kernels import laws as _k
 
 __all__ = [
     "DragLaw",
@@ -105,7 +106,7 @@ class DragLaw:
         return np.zeros(_k.LAW_NPARAMS)
 
     # -- public API ------------------------------------------------------
-    def cd_times_re(self, re) -> np.ndarray:
+    def cd_times_re(self, re: ArrayLike) -> np.ndarray:
         """``Cd(Re) * Re`` for an array of Reynolds numbers (finite at Re = 0; inf at Re = inf)."""
         r = self._check_re(re)
         out = np.empty_like(r)
@@ -114,7 +115,7 @@ class DragLaw:
         out[~fin] = math.inf if self.newton_cd > 0 else self._cd_re_positive(np.zeros(1))[0]
         return out.reshape(np.shape(re))
 
-    def cd(self, re) -> np.ndarray:
+    def cd(self, re: ArrayLike) -> np.ndarray:
         """Drag coefficient for an array of Reynolds numbers.
 
         Parameters
@@ -142,7 +143,7 @@ class DragLaw:
     def _cd_at_zero(self) -> float:
         return math.inf
 
-    def _check_re(self, re) -> np.ndarray:
+    def _check_re(self, re: ArrayLike) -> np.ndarray:
         r = np.asarray(re, dtype=np.float64).ravel()
         bad = np.isnan(r) | (r < 0)
         if np.any(bad):
@@ -232,7 +233,7 @@ class ConstantCd(DragLaw):
     def _cd_re_positive(self, re):
         return self.cd_value * re
 
-    def cd(self, re) -> np.ndarray:
+    def cd(self, re: ArrayLike) -> np.ndarray:
         r = self._check_re(re)
         return np.full_like(r, self.cd_value).reshape(np.shape(re))
 
@@ -283,7 +284,7 @@ class Stokes(DragLaw):
     def newton_cd(self) -> float:
         return 0.0
 
-    def cd_times_re(self, re) -> np.ndarray:
+    def cd_times_re(self, re: ArrayLike) -> np.ndarray:
         r = self._check_re(re)
         return np.full_like(r, 24.0).reshape(np.shape(re))
 

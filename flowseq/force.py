@@ -17,15 +17,12 @@ This module holds
 from __future__ import annotations
 
 import sys
-from typing import Literal
 import warnings
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .kernels import args as _args
-from .kernels import drag as _kd
-from .kernels._jit import run
-from .kernels.mrf import MRF_ROW, mrf_row
 from .drag import DragLaw
 from .errors import (
     FieldError,
@@ -38,11 +35,14 @@ from .errors import (
     as_number,
 )
 from .field import DENSITY, VELOCITY
-from .time_interp import as_time, check_option
 from .grid import Grid
+from .kernels import args as _args
+from .kernels import drag as _kd
+from .kernels._jit import run
+from .kernels.mrf import MRF_ROW, mrf_row
 from .particles import as_points, check_out, fmt_point, particle_arrays
-from .source import Frames, as_source, pack_frames
 from .regions import Region
+from .source import FieldSource, Frames, as_source, pack_frames
 from .status import (
     ERROR_ORDER,
     MESH_CHECK,
@@ -53,6 +53,12 @@ from .status import (
     STATUS_DTYPE,
     first_error,
 )
+from .time_interp import as_time, check_option
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from .mrf import MRF
 
 # the per-call flag slots of the kernels' parameter vector (flowseq.kernels.args)
 _WANT_FLUID = 44  # drag pass: also write the fluid velocity
@@ -154,7 +160,7 @@ class DragForce:
 
     def __init__(
         self,
-        field,
+        field: xr.Dataset | FieldSource,
         model: DragLaw,
         *,
         region: Region,
@@ -162,9 +168,9 @@ class DragForce:
         interpolate_run: bool = True,
         check_mesh: bool = False,
         use_density_field: bool = False,
-        mrf=None,
+        mrf: MRF | list[MRF] | tuple[MRF, ...] | None = None,
         outside: Outside = "error",
-    ):
+    ) -> None:
         self._args = (field, model)
         self._options = dict(
             region=region, attenuate=attenuate, interpolate_run=interpolate_run, check_mesh=check_mesh,
@@ -262,7 +268,14 @@ class DragForce:
         return np.stack([mrf_row(m.region, m.angular_velocity, m.velocity == "relative", time) for m in self.mrf])
 
     def compute(
-        self, positions, velocities, radii, time=None, out=None, fluid_out=None, status=None
+        self,
+        positions: ArrayLike,
+        velocities: ArrayLike,
+        radii: ArrayLike,
+        time: float | None = None,
+        out: np.ndarray | None = None,
+        fluid_out: np.ndarray | None = None,
+        status: np.ndarray | None = None,
     ) -> np.ndarray:
         """Drag force on each particle.
 
@@ -390,7 +403,9 @@ class DragForce:
                 self._raise_status(tally, status, pos, time=t)
         return out_u, out_rho
 
-    def fluid_velocity(self, positions, time=None, status=None) -> np.ndarray:
+    def fluid_velocity(
+        self, positions: ArrayLike, time: float | None = None, status: np.ndarray | None = None
+    ) -> np.ndarray:
         """The fluid velocity the drag sees at each position.
 
         Parameters
@@ -412,7 +427,9 @@ class DragForce:
         """
         return self._fluid(positions, time, False, status)[0]
 
-    def fluid_density(self, positions, time=None, status=None) -> np.ndarray:
+    def fluid_density(
+        self, positions: ArrayLike, time: float | None = None, status: np.ndarray | None = None
+    ) -> np.ndarray:
         """The fluid density the drag uses at each position: (N,) [mass/length^3], 0 outside the region."""
         return self._fluid(positions, time, True, status)[1]
 

@@ -17,10 +17,17 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FieldError, GridError
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from .regions import Region
 
 __all__ = ["Grid", "DEFAULT_MAX_CELLS"]
 
@@ -78,7 +85,7 @@ class Grid:
 
     __slots__ = ("lo", "hi", "shape", "parent", "offset", "_geom")
 
-    def __init__(self, lo, hi, shape):
+    def __init__(self, lo: ArrayLike, hi: ArrayLike, shape: Sequence[int]) -> None:
         lo = _vec3("lo", lo)
         hi = _vec3("hi", hi)
         try:
@@ -119,7 +126,7 @@ class Grid:
         """Whether this grid is a window of a larger one (see :meth:`subgrid`)."""
         return self.parent is not None
 
-    def subgrid(self, start, stop) -> Grid:
+    def subgrid(self, start: ArrayLike, stop: ArrayLike) -> Grid:
         """The cells ``start[a]..stop[a]-1`` of this grid as a window that keeps the whole grid.
 
         Parameters
@@ -176,7 +183,7 @@ class Grid:
 
     # -- construction ------------------------------------------------------
     @classmethod
-    def from_bounds(cls, lo, hi, binsize, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:
+    def from_bounds(cls, lo: ArrayLike, hi: ArrayLike, binsize: ArrayLike, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:
         """Grid of ``lo..hi`` with bins of at least ``binsize`` (scalar or 3-vector).
 
         Per axis ``n = max(1, floor(L/b + 1e-9))``; the real spacing ``L/n``
@@ -201,13 +208,13 @@ class Grid:
         return cls(lo, hi, shape)
 
     @classmethod
-    def from_region(cls, region, binsize, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:
+    def from_region(cls, region: Region, binsize: ArrayLike, max_cells: int = DEFAULT_MAX_CELLS) -> Grid:
         """Grid over the bounding box of ``region`` (see :meth:`from_bounds`)."""
         lo, hi = region.bounds
         return cls.from_bounds(lo, hi, binsize, max_cells=max_cells)
 
     @classmethod
-    def from_centers(cls, x, y, z) -> Grid:
+    def from_centers(cls, x: ArrayLike, y: ArrayLike, z: ArrayLike) -> Grid:
         """Grid whose cell centres are the given evenly spaced 1-D arrays.
 
         An axis with a single centre gets the smallest spacing of the other
@@ -227,7 +234,7 @@ class Grid:
         return cls(lo, hi, tuple(c.size for c in axes))
 
     @classmethod
-    def from_dataset(cls, ds) -> Grid:
+    def from_dataset(cls, ds: xr.Dataset) -> Grid:
         """The grid of a field dataset: its ``grid_*`` attributes, else its coordinates."""
         attrs = ds.attrs
         if all(k in attrs for k in ("grid_lo", "grid_hi", "grid_shape")):
@@ -292,7 +299,7 @@ class Grid:
         pts[..., 2] = z[None, None, :]
         return pts.reshape(-1, 3)
 
-    def bin_indices(self, points) -> np.ndarray:
+    def bin_indices(self, points: ArrayLike) -> np.ndarray:
         """``(N, 3)`` integer bin of each point, ``-1`` on every axis for a point outside.
 
         The bin is ``floor((p - lo) / spacing)``; a point on the ``hi`` face
@@ -305,7 +312,7 @@ class Grid:
         bin_points(p, self.kernel_geometry(), idx)
         return idx
 
-    def flat_indices(self, points) -> np.ndarray:
+    def flat_indices(self, points: ArrayLike) -> np.ndarray:
         """Canonical flat cell index of each point, ``-1`` for a point outside."""
         idx = self.bin_indices(points)
         nx, ny, nz = self.shape
@@ -318,7 +325,7 @@ class Grid:
         ijk = np.array(np.unravel_index(int(flat_index), self.shape)) + np.array(self.offset)
         return self.root.lo + (ijk + 0.5) * self.spacing
 
-    def contains_box(self, lo, hi) -> bool:
+    def contains_box(self, lo: ArrayLike, hi: ArrayLike) -> bool:
         """Whether the box ``lo..hi`` lies within the grid (with rounding slack)."""
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)

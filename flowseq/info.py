@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import xarray as xr
 
 from .grid import Grid
+
+if TYPE_CHECKING:
+    from .sequence import FlowSequence
 
 __all__ = ["describe"]
 
@@ -41,7 +46,7 @@ def _frame_bytes(ds: xr.Dataset) -> int:
     return int(sum(v.dtype.itemsize * v.size for v in ds.data_vars.values()))
 
 
-def describe(obj, path: str | None = None) -> str:
+def describe(obj: xr.Dataset | FlowSequence, path: str | None = None) -> str:
     """Describe a field ``xr.Dataset`` or a ``FlowSequence``: grid, times, variables, memory."""
     head = [f"{path}:"] if path else []
     if isinstance(obj, xr.Dataset):

@@ -20,15 +20,14 @@ The kernel is :mod:`flowseq.kernels.sample`; the drag computation
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from .errors import FieldError, FlowseqError, OutsideWindowError, ParticleInputError
 from .kernels import args as _args
 from .kernels import sample as _ks
 from .kernels._jit import run
-from .status import N_CODES, NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error
 from .source import as_source, pack_frames
+from .status import N_CODES, NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error
 from .time_interp import as_time
 
 __all__ = ["sample", "Sampler"]

@@ -10,7 +10,7 @@ from .options import UserError, add_read_options, add_sequence_options, is_seque
 __all__ = ["add_parser", "run"]
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``convert`` on the subcommand set ``sub``."""
     p = sub.add_parser("convert", help="text/CSV field or a sequence -> NetCDF (.nc) or HDF5 (.h5)")
     p.add_argument("input", help="text/CSV field, NetCDF/HDF5 field, or sequence file")

@@ -9,7 +9,7 @@ from .options import add_grid_options, binsize
 __all__ = ["add_parser", "run"]
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``coords`` on the subcommand set ``sub``."""
     p = sub.add_parser("coords", help="write the coordinates file of a grid (one line per bin centre)")
     add_grid_options(p, required=True)

@@ -18,7 +18,7 @@ from .options import (
 __all__ = ["add_parser", "run"]
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``drag`` on the subcommand set ``sub``."""
     p = sub.add_parser("drag", help="drag forces on the particles of a CSV file")
     p.add_argument("field", metavar="FIELD_OR_SEQUENCE")

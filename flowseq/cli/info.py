@@ -9,7 +9,7 @@ from .options import add_read_options, add_sequence_options, open_field
 __all__ = ["add_parser", "run"]
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``info`` on the subcommand set ``sub``."""
     p = sub.add_parser("info", help="describe a field or a sequence")
     p.add_argument("file", help="field file or sequence file")

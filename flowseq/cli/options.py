@@ -14,8 +14,15 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn
 
 from ..errors import FlowseqError
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from ..force import DragForce
+    from ..sequence import FlowSequence
 
 __all__ = [
     "EXIT_USAGE",
@@ -51,7 +58,7 @@ class UserError(Exception):
 class Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (no usage block)."""
 
-    def error(self, message: str):
+    def error(self, message: str) -> NoReturn:
         raise UserError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
@@ -213,7 +220,7 @@ def is_sequence(path: str | Path) -> bool:
         return src.times is not None
 
 
-def open_field(path: str, args: argparse.Namespace, *, progress: bool = False):
+def open_field(path: str, args: argparse.Namespace, *, progress: bool = False) -> xr.Dataset | FlowSequence:
     """A steady ``xr.Dataset`` or a ``FlowSequence``, from any supported input."""
     from ..io import read_field
     from ..io.detect import BINARY_KINDS, detect
@@ -276,7 +283,7 @@ def _law(args: argparse.Namespace):
     )
 
 
-def drag_force(field, args: argparse.Namespace):
+def drag_force(field: xr.Dataset | FlowSequence, args: argparse.Namespace) -> DragForce:
     """The ``DragForce`` the model options describe, over ``field``."""
     from ..field import field_grid
     from ..force import DragForce

@@ -24,7 +24,7 @@ _MODEL_OPTIONS = (
 )  # fmt: skip
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``track`` on the subcommand set ``sub``."""
     p = sub.add_parser("track", help="move particles through a field (no arguments: the bundled sample)")
     p.add_argument("field", nargs="?", metavar="FIELD_OR_SEQUENCE")
