@@ -25,12 +25,15 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from .errors import FlowseqWarning, RegionError
 from .regions import Cone, Cylinder, Region
+
+if TYPE_CHECKING:
+    from .grid import Grid
 
 __all__ = ["MRF", "check_mrfs"]
 
@@ -125,7 +128,7 @@ def _overlap_point(a: Region, b: Region, grid) -> np.ndarray | None:
     return pts[np.argmax(both)] if both.any() else None
 
 
-def check_mrfs(mrfs: Sequence[MRF], grid) -> None:
+def check_mrfs(mrfs: Sequence[MRF], grid: Grid) -> None:
     """Validate MRF regions against a field's grid (once, when a DragForce is built).
 
     Parameters

@@ -21,10 +21,16 @@ checks here cost nothing per particle.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FlowseqError, ParticleInputError
+
+if TYPE_CHECKING:
+    import dask.array as da
 
 __all__ = [
     "FLOAT_TYPES",
@@ -41,7 +47,7 @@ FLOAT_TYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _F64 = np.dtype(np.float64)
 
 
-def fmt_point(row) -> str:
+def fmt_point(row: Iterable[float]) -> str:
     """``(x, y, z)`` with 6 significant digits, for messages."""
     return "(" + ", ".join(f"{float(v):.6g}" for v in row) + ")"
 
@@ -56,7 +62,7 @@ def _is_lazy(value) -> bool:
     return bool(is_dask_collection(value))
 
 
-def as_particle_array(name: str, value, ndim: int, *, lazy: bool = False):
+def as_particle_array(name: str, value: ArrayLike, ndim: int, *, lazy: bool = False) -> np.ndarray | da.Array:
     """``value`` as an array of numbers of shape ``(N, 3)`` (``ndim=2``) or ``(N,)`` (``ndim=1``).
 
     Parameters
@@ -102,7 +108,9 @@ def as_particle_array(name: str, value, ndim: int, *, lazy: bool = False):
     return arr
 
 
-def particle_arrays(positions, velocities, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def particle_arrays(
+    positions: ArrayLike, velocities: ArrayLike, radii: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The three arrays of a drag call: checked shapes, one dtype (float32 or float64), C-contiguous.
 
     Raises
@@ -124,12 +132,12 @@ def particle_arrays(positions, velocities, radii) -> tuple[np.ndarray, np.ndarra
     return np.ascontiguousarray(pos), np.ascontiguousarray(vel), np.ascontiguousarray(rad)
 
 
-def as_points(name: str, value) -> np.ndarray:
+def as_points(name: str, value: ArrayLike) -> np.ndarray:
     """Positions as a C-contiguous ``(N, 3)`` float32/float64 array (finiteness is the kernels' check)."""
     return np.ascontiguousarray(as_particle_array(name, value, 2))
 
 
-def as_vectors(name: str, value, n: int | None) -> np.ndarray:
+def as_vectors(name: str, value: ArrayLike, n: int | None) -> np.ndarray:
     """A float64 ``(N, 3)`` copy of ``value``, finite; a single ``(3,)`` row is accepted when ``n`` is 1 or None.
 
     Raises
@@ -154,7 +162,7 @@ def as_vectors(name: str, value, n: int | None) -> np.ndarray:
     return arr
 
 
-def as_per_particle(name: str, value, n: int, what: str) -> np.ndarray:
+def as_per_particle(name: str, value: ArrayLike, n: int, what: str) -> np.ndarray:
     """A float64 ``(n,)`` array from a number or one value per particle, each positive and finite.
 
     Raises
@@ -177,7 +185,7 @@ def as_per_particle(name: str, value, n: int, what: str) -> np.ndarray:
     return arr
 
 
-def check_out(out, n: int, name: str = "out") -> np.ndarray:
+def check_out(out: np.ndarray | None, n: int, name: str = "out") -> np.ndarray:
     """A caller's ``(n, 3)`` float64 output array, or a new one when ``out`` is None.
 
     Raises

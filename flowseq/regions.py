@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import RegionError, as_number
 
@@ -41,7 +42,7 @@ def _check_axis(axis: str) -> int:
     return AXES.index(axis)
 
 
-def _as_points(points) -> np.ndarray:
+def _as_points(points: ArrayLike) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim == 1 and pts.shape[0] == 3:
         pts = pts[None, :]
@@ -63,7 +64,7 @@ class Region:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
-    def contains(self, points) -> np.ndarray:
+    def contains(self, points: ArrayLike) -> np.ndarray:
         raise NotImplementedError
 
     @property
@@ -92,10 +93,10 @@ class Block(Region):
                 raise RegionError(f"Block: {ax}hi ({self.hi[k]:g}) must be greater than {ax}lo ({self.lo[k]:g})")
 
     @property
-    def bounds(self):
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.lo.copy(), self.hi.copy()
 
-    def contains(self, points) -> np.ndarray:
+    def contains(self, points: ArrayLike) -> np.ndarray:
         p = _as_points(points)
         tol = np.array([_tol(max(abs(a), abs(b))) for a, b in zip(self.lo, self.hi)])
         return np.all((p >= self.lo - tol) & (p <= self.hi + tol), axis=1)
@@ -160,7 +161,7 @@ class _AxialRegion(Region):
         raise NotImplementedError
 
     @property
-    def bounds(self):
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = np.zeros(3), np.zeros(3)
         a, b = self.cross_axes
         r = self.max_radius
@@ -169,7 +170,7 @@ class _AxialRegion(Region):
         lo[self.axis_index], hi[self.axis_index] = self.lo, self.hi
         return lo, hi
 
-    def contains(self, points) -> np.ndarray:
+    def contains(self, points: ArrayLike) -> np.ndarray:
         p = _as_points(points)
         a, b = self.cross_axes
         s = p[:, self.axis_index]
@@ -252,10 +253,10 @@ class Sphere(Region):
             raise RegionError(f"Sphere: radius must be positive, got {self.radius:g}")
 
     @property
-    def bounds(self):
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.center - self.radius, self.center + self.radius
 
-    def contains(self, points) -> np.ndarray:
+    def contains(self, points: ArrayLike) -> np.ndarray:
         p = _as_points(points)
         d = p - self.center
         rr = self.radius * (1.0 + _SURFACE_RTOL) + _SURFACE_RTOL

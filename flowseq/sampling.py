@@ -20,15 +20,21 @@ The kernel is :mod:`flowseq.kernels.sample`; the drag computation
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FieldError, FlowseqError, OutsideWindowError, ParticleInputError
 from .kernels import args as _args
 from .kernels import sample as _ks
 from .kernels._jit import run
-from .source import as_source, pack_frames
+from .source import FieldSource, as_source, pack_frames
 from .status import N_CODES, NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error
 from .time_interp import as_time
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = ["sample", "Sampler"]
 
@@ -54,7 +60,7 @@ class Sampler:
     kernel.
     """
 
-    def __init__(self, field, name: str, interpolate_run: bool = True):
+    def __init__(self, field: xr.Dataset | FieldSource, name: str, interpolate_run: bool = True) -> None:
         self.source = as_source(field)
         self.grid = self.source.grid
         self.name = str(name)
@@ -96,7 +102,7 @@ class Sampler:
             f"(cells {g.offset} + {g.shape} of the whole grid; {count} point(s)); read a larger window or halo"
         )
 
-    def __call__(self, points, time=None) -> np.ndarray:
+    def __call__(self, points: ArrayLike, time: float | None = None) -> np.ndarray:
         """Values at ``points`` ((N, 3) or a single (3,) point) [units of the variable].
 
         Returns ``(N, 3)`` for a vector, ``(N,)`` for a scalar (``(3,)`` or
@@ -131,7 +137,13 @@ class Sampler:
         return out[0] if single else out
 
 
-def sample(field, name: str, points, interpolate_run: bool = True, time=None) -> np.ndarray:
+def sample(
+    field: xr.Dataset | FieldSource,
+    name: str,
+    points: ArrayLike,
+    interpolate_run: bool = True,
+    time: float | None = None,
+) -> np.ndarray:
     """Sample the field variable ``name`` at ``points``.
 
     Parameters

@@ -16,6 +16,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 import xarray as xr
+from numpy.typing import DTypeLike
 
 from .errors import FieldError
 from .field import DENSITY, field_grid
@@ -177,7 +178,7 @@ def _storage_array(ds: xr.Dataset, name: str, grid: Grid) -> np.ndarray:
     return arr
 
 
-def as_source(field) -> FieldSource:
+def as_source(field: xr.Dataset | FieldSource) -> FieldSource:
     """A field source for ``field``: a :class:`SteadySource` for a Dataset, the object itself for a source."""
     if isinstance(field, xr.Dataset):
         return SteadySource(field)
@@ -229,7 +230,7 @@ def _flat_view(arr, grid: Grid, name: str, k: int) -> np.ndarray:
     return _readonly(view.view())
 
 
-def pack_frames(terms: FrameTerms, grid: Grid, names: Iterable[str], *, dtype=None) -> Frames:
+def pack_frames(terms: FrameTerms, grid: Grid, names: Iterable[str], *, dtype: DTypeLike | None = None) -> Frames:
     """Check a :meth:`FieldSource.frames_at` answer and flatten it for the kernels.
 
     Parameters

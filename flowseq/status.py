@@ -22,6 +22,7 @@ name                   code  meaning
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -59,7 +60,9 @@ N_CODES = len(StatusCode)
 ERROR_ORDER = (NONFINITE, NEGATIVE_RADIUS, OUTSIDE_GRID, OUTSIDE_WINDOW, MESH_CHECK)
 
 
-def first_error(counts: np.ndarray, status: np.ndarray, errors=ERROR_ORDER) -> tuple[int, int, int] | None:
+def first_error(
+    counts: np.ndarray, status: np.ndarray, errors: Sequence[int] = ERROR_ORDER
+) -> tuple[int, int, int] | None:
     """``(code, first particle index, how many)`` of the first error kind present, or None.
 
     Parameters

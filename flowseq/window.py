@@ -12,13 +12,18 @@ hyperslab from disk.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from .errors import GridError
 from .field import SPATIAL_DIMS, field_grid
 from .grid import Grid
+
+if TYPE_CHECKING:
+    from .regions import Region
 
 __all__ = ["parse_window", "window_slices", "select_window"]
 
@@ -30,7 +35,7 @@ def _fmt(v) -> str:
     return "(" + ", ".join(f"{float(x):.6g}" for x in v) + ")"
 
 
-def parse_window(window) -> tuple[np.ndarray, np.ndarray]:
+def parse_window(window: ArrayLike | Region) -> tuple[np.ndarray, np.ndarray]:
     """The corners ``(lo, hi)`` of a window given in any accepted form.
 
     Parameters
@@ -88,7 +93,7 @@ def _snap(t: float) -> float:
     return float(r) if abs(t - r) <= _FACE_SNAP * max(1.0, abs(t)) else t
 
 
-def window_slices(grid: Grid, lo, hi, halo: int = 1) -> tuple[Grid, tuple[slice, slice, slice]]:
+def window_slices(grid: Grid, lo: ArrayLike, hi: ArrayLike, halo: int = 1) -> tuple[Grid, tuple[slice, slice, slice]]:
     """The cells of ``grid`` covering the box ``lo..hi``, plus ``halo`` cells around it.
 
     Parameters
@@ -157,7 +162,7 @@ def window_slices(grid: Grid, lo, hi, halo: int = 1) -> tuple[Grid, tuple[slice,
     return sub, tuple(slice(int(a), int(b)) for a, b in zip(starts, stops))
 
 
-def select_window(ds: xr.Dataset, window, halo: int = 1) -> xr.Dataset:
+def select_window(ds: xr.Dataset, window: ArrayLike | Region, halo: int = 1) -> xr.Dataset:
     """The part of a field dataset covering ``window``, plus ``halo`` cells.
 
     Parameters

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import types
 from collections.abc import Callable
+from typing import Any
 
 import numba
 from numba import njit
@@ -45,7 +46,7 @@ def twins(fn: Callable) -> tuple[Callable, Callable]:
     return njit(**JIT)(_renamed(fn, "_serial")), njit(parallel=True, **JIT)(_renamed(fn, "_parallel"))
 
 
-def run(kernel: tuple[Callable, Callable], n: int, *args):
+def run(kernel: tuple[Callable, Callable], n: int, *args: Any) -> Any:
     """Call the serial twin below :data:`PARALLEL_MIN` items, else the parallel one with dynamic chunks."""
     serial, parallel = kernel
     if n < PARALLEL_MIN:

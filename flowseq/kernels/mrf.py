@@ -7,11 +7,15 @@ MRF regions reach the kernels as the rows of a float64 ``(M, MRF_ROW)`` array
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 
 from ._jit import JIT, SCALAR
+
+if TYPE_CHECKING:
+    from ..regions import Cone, Cylinder
 
 __all__ = ['MRF_ROW', 'mrf_row', 'mrf_params', 'mrf_frame', 'rotate']
 
@@ -36,7 +40,7 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return c * np.eye(3) + s * cross + (1.0 - c) * np.outer(d, d)
 
 
-def mrf_row(region, angular_velocity: float, relative: bool, time: float) -> np.ndarray:
+def mrf_row(region: Cylinder | Cone, angular_velocity: float, relative: bool, time: float) -> np.ndarray:
     """The kernel row of one rotating region at ``time``.
 
     Parameters
