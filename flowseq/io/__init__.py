@@ -21,9 +21,10 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import xarray as xr
+from numpy.typing import ArrayLike, DTypeLike
 
 from ..errors import FieldFileError, FlowseqError
 from ..field import DENSITY
@@ -31,10 +32,15 @@ from ..grid import Grid
 from .detect import BINARY_KINDS, suffix_kind
 from .detect import detect as file_kind
 
+if TYPE_CHECKING:
+    from ..regions import Region
+
 __all__ = ["read_field", "write_field", "write_coords", "file_kind", "resolve_grid"]
 
 
-def resolve_grid(grid=None, region=None, binsize=None) -> Grid | Literal["infer"] | None:
+def resolve_grid(
+    grid: Grid | Literal["infer"] | None = None, region: Region | None = None, binsize: ArrayLike | None = None
+) -> Grid | Literal["infer"] | None:
     """The grid a text/CSV reader should use: ``grid``, or ``region`` + ``binsize``."""
     if grid is not None:
         if region is not None or binsize is not None:
@@ -58,13 +64,13 @@ def read_field(
     path: str | os.PathLike,
     *,
     grid: Grid | Literal["infer"] | None = None,
-    region=None,
-    binsize=None,
+    region: Region | None = None,
+    binsize: ArrayLike | None = None,
     interpolate: bool = False,
     regular_mesh: bool = True,
     rho_file: str | os.PathLike | None = None,
-    columns: Mapping[str, str] | None = None,
-    window=None,
+    columns: Mapping[str, str] | Literal["paraview", "fluent", "auto"] | None = None,
+    window: ArrayLike | Region | None = None,
     halo: int = 1,
     progress: bool = False,
 ) -> xr.Dataset:
@@ -152,7 +158,9 @@ def read_field(
     return ds
 
 
-def write_field(ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype=None) -> Path:
+def write_field(
+    ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype: DTypeLike | None = None
+) -> Path:
     """Write a field by the suffix of ``path``: ``.nc`` NetCDF, ``.h5`` HDF5, else text.
 
     The file is written beside the target and renamed into place; an existing

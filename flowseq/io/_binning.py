@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -143,7 +143,13 @@ class ExactBinner(_Binner):
         only to name the first line of a bin that was set twice.
     """
 
-    def __init__(self, grid, layout, path, rescan=None):
+    def __init__(
+        self,
+        grid: Grid,
+        layout: Sequence[tuple[str, int, int]],
+        path: str | os.PathLike,
+        rescan: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]] | None = None,
+    ) -> None:
         super().__init__(grid, layout, path)
         ncells = grid.ncells
         self.out = [np.empty((ncells, k)) for _, _, k in self.layout]
@@ -213,7 +219,7 @@ def _cell_of_py(grid: Grid, p) -> int:
 class MeanBinner(_Binner):
     """Interpolate mode: bin means, then empty bins filled from their neighbours."""
 
-    def __init__(self, grid, layout, path):
+    def __init__(self, grid: Grid, layout: Sequence[tuple[str, int, int]], path: str | os.PathLike) -> None:
         super().__init__(grid, layout, path)
         ncells = grid.ncells
         self.out = [np.zeros((ncells, k)) for _, _, k in self.layout]
@@ -313,7 +319,7 @@ _INFER_HINT = (
 )
 
 
-def infer_lattice(collector: LatticeCollector, path, *, complete: bool = True) -> Grid:
+def infer_lattice(collector: LatticeCollector, path: str | os.PathLike, *, complete: bool = True) -> Grid:
     """The grid whose cell centres are the distinct coordinates of the points.
 
     With ``complete`` the lattice must have as many nodes as there are
@@ -350,7 +356,7 @@ def infer_lattice(collector: LatticeCollector, path, *, complete: bool = True) -
 class InferHint:
     """Wrap a binner so that its errors (not the parser's) say the grid was inferred."""
 
-    def __init__(self, sink):
+    def __init__(self, sink: ExactBinner | MeanBinner) -> None:
         self.sink = sink
 
     def _wrap(self, exc: FieldFileError) -> FieldFileError:
@@ -371,7 +377,9 @@ class InferHint:
             raise self._wrap(exc) from None
 
 
-def run(batches: Iterable[tuple[np.ndarray, np.ndarray]], sink) -> dict[str, np.ndarray]:
+def run(
+    batches: Iterable[tuple[np.ndarray, np.ndarray]], sink: ExactBinner | MeanBinner | InferHint | LatticeCollector
+) -> dict[str, np.ndarray]:
     """Feed every batch to ``sink`` and return its arrays (the reader is closed even on error)."""
     it = iter(batches)
     try:

@@ -17,7 +17,7 @@ import collections
 import math
 import os
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -185,11 +185,11 @@ class RowReader:
         colmap: Sequence[int],
         names: Sequence[str],
         delimiter: str | None = None,
-        progress=False,
+        progress: bool | Callable[[int], object] = False,
         chunk_bytes: int | None = None,
         batch_rows: int | None = None,
         threads: int | None = None,
-    ):
+    ) -> None:
         self.path = path
         self.offset = int(offset)
         self.first_line = int(first_line)

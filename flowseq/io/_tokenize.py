@@ -452,7 +452,18 @@ def _gather_tokens(buf, slow, nslow, width):
     return out
 
 
-def parse_rows(buf, pos, end, cls, separated, colmap, vals, lines, line_no, slow):
+def parse_rows(
+    buf: np.ndarray,
+    pos: int,
+    end: int,
+    cls: np.ndarray,
+    separated: bool,
+    colmap: np.ndarray,
+    vals: np.ndarray,
+    lines: np.ndarray,
+    line_no: int,
+    slow: np.ndarray,
+) -> tuple[int, int, int, int, int, int, int, int, int]:
     """:func:`_parse_rows` with the tables of powers of ten; see it for the arguments and the result."""
     return _parse_rows(
         buf, pos, end, cls, separated, colmap, vals, lines, line_no, slow, _EXACT_POW10, _POW10_HI, _POW10_LO

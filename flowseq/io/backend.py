@@ -17,13 +17,22 @@ It opens every file :func:`flowseq.read_field` reads, with the same keywords:
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
+from numpy.typing import ArrayLike
 from xarray.backends import BackendEntrypoint
 
 from ..errors import FieldFileError, FlowseqError
 from .detect import BINARY_KINDS, detect, identify
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from ..grid import Grid
+    from ..regions import Region
+    from ..time_interp import Extrapolation, TimeInterpolation
 
 __all__ = ["FlowseqBackendEntrypoint"]
 
@@ -100,23 +109,23 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
 
     def open_dataset(
         self,
-        filename_or_obj,
+        filename_or_obj: str | os.PathLike,
         *,
         drop_variables: str | Iterable[str] | None = None,
-        grid=None,
-        region=None,
-        binsize=None,
+        grid: Grid | Literal["infer"] | None = None,
+        region: Region | Sequence[float] | None = None,
+        binsize: ArrayLike | None = None,
         interpolate: bool = False,
         regular_mesh: bool = True,
-        rho_file=None,
-        columns=None,
-        window=None,
+        rho_file: str | os.PathLike | None = None,
+        columns: Mapping[str, str] | Literal["paraview", "fluent", "auto"] | None = None,
+        window: ArrayLike | Region | None = None,
         halo: int = 1,
         periodic: bool = False,
         period: float | None = None,
-        extrapolation: str = "error",
-        time_interpolation: str = "linear",
-    ):
+        extrapolation: Extrapolation = "error",
+        time_interpolation: TimeInterpolation = "linear",
+    ) -> xr.Dataset:
         """Open a flowseq field file; keywords as :func:`flowseq.read_field`.
 
         ``region`` may also be six numbers ``(xlo, xhi, ylo, yhi, zlo,
@@ -172,7 +181,7 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
             ds = ds.drop_vars(names, errors="ignore")
         return ds
 
-    def guess_can_open(self, filename_or_obj) -> bool:
+    def guess_can_open(self, filename_or_obj: object) -> bool:
         """Whether this is a flowseq file (:func:`flowseq.io.detect.identify`); never raises.
 
         True for NetCDF/HDF5 (magic bytes, else the suffix; xarray asks its

@@ -144,7 +144,7 @@ def _expand_vectors(mapping: Mapping[str, str], names: list[str]) -> dict[str, s
 def resolve_columns(
     names: list[str],
     columns: Mapping[str, str] | Literal["paraview", "fluent", "auto"] | None,
-    path=None,
+    path: str | os.PathLike | None = None,
     line_no: int | None = None,
 ) -> dict[str, str]:
     """The mapping ``{flowseq name: header name}`` to use for a header.

@@ -22,15 +22,21 @@ from __future__ import annotations
 import os
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike, DTypeLike
 
 from .detect import sniff_magic
 from .reader import FrameSource
 from .schema import COORDINATE_NAMES, Header
 from .writer import FrameWriter as _FrameWriterBase
 from .writer import write_dataset
+
+if TYPE_CHECKING:
+    from ..grid import Grid
+    from ..regions import Region
 
 __all__ = ["read_hdf5", "write_hdf5", "open_frames", "HDF5FrameSource", "FrameWriter"]
 
@@ -150,7 +156,9 @@ class HDF5FrameSource(FrameSource):
         return arr
 
 
-def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> FrameSource:
+def open_frames(
+    path: str | os.PathLike, window: ArrayLike | Region | None = None, halo: int = 1, *, keep_open: bool = True
+) -> FrameSource:
     """Open an HDF5 field file for frame-by-frame reading; see :func:`flowseq.io.reader.open_frames`.
 
     A classic (non-HDF5) NetCDF file is handed to
@@ -163,7 +171,14 @@ def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> 
     return HDF5FrameSource(path, window=window, halo=halo, keep_open=keep_open)
 
 
-def read_hdf5(path: str | os.PathLike, *, window=None, halo: int = 1, dtype=None, grid=None) -> xr.Dataset:
+def read_hdf5(
+    path: str | os.PathLike,
+    *,
+    window: ArrayLike | Region | None = None,
+    halo: int = 1,
+    dtype: DTypeLike | None = None,
+    grid: Grid | None = None,
+) -> xr.Dataset:
     """Read an HDF5 field file into an in-memory dataset (SPEC §2).
 
     Parameters
@@ -283,7 +298,9 @@ def _set_attrs(obj, attrs: dict) -> None:
             obj.attrs[key] = value
 
 
-def write_hdf5(ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype=None) -> Path:
+def write_hdf5(
+    ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype: DTypeLike | None = None
+) -> Path:
     """Write a field dataset to an HDF5 file, atomically.
 
     Parameters

@@ -20,15 +20,21 @@ from __future__ import annotations
 import os
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike, DTypeLike
 
 from .detect import sniff_magic
 from .reader import FrameSource
 from .schema import COORDINATE_NAMES, Header
 from .writer import FrameWriter as _FrameWriterBase
 from .writer import write_dataset
+
+if TYPE_CHECKING:
+    from ..grid import Grid
+    from ..regions import Region
 
 __all__ = ["read_netcdf", "write_netcdf", "open_frames", "NetCDFFrameSource", "FrameWriter", "NETCDF_LOCK"]
 
@@ -106,7 +112,9 @@ class NetCDFFrameSource(FrameSource):
         return nc.variables[name][key]
 
 
-def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> FrameSource:
+def open_frames(
+    path: str | os.PathLike, window: ArrayLike | Region | None = None, halo: int = 1, *, keep_open: bool = True
+) -> FrameSource:
     """Open a NetCDF field file for frame-by-frame reading; see :func:`flowseq.io.reader.open_frames`.
 
     An HDF5 file that netCDF-C did not write (no ``_NCProperties``) is
@@ -119,7 +127,14 @@ def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> 
     return NetCDFFrameSource(path, window=window, halo=halo, keep_open=keep_open)
 
 
-def read_netcdf(path: str | os.PathLike, *, window=None, halo: int = 1, dtype=None, grid=None) -> xr.Dataset:
+def read_netcdf(
+    path: str | os.PathLike,
+    *,
+    window: ArrayLike | Region | None = None,
+    halo: int = 1,
+    dtype: DTypeLike | None = None,
+    grid: Grid | None = None,
+) -> xr.Dataset:
     """Read a NetCDF field file into an in-memory dataset (SPEC §2).
 
     Parameters
@@ -235,7 +250,9 @@ def _set_attrs(obj, attrs: dict) -> None:
             obj.setncattr(key, value)
 
 
-def write_netcdf(ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype=None) -> Path:
+def write_netcdf(
+    ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype: DTypeLike | None = None
+) -> Path:
     """Write a field dataset to a NetCDF-4 file, atomically.
 
     Parameters

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, ParticleInputError
 from ._atomic import atomic_output
@@ -117,7 +118,9 @@ def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: b
                     raise ParticleInputError(f"{path}:{lineno}: radius {tok} is negative")
 
 
-def write_forces(path: str | os.PathLike, positions, forces, *, force: bool = False, time: float | None = None) -> Path:
+def write_forces(
+    path: str | os.PathLike, positions: ArrayLike, forces: ArrayLike, *, force: bool = False, time: float | None = None
+) -> Path:
     """Write particle positions and forces: ``.csv`` or ``.nc`` by suffix.
 
     Parameters

@@ -13,12 +13,15 @@ Every block read is checked by :func:`flowseq.source.check_values`.
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike, DTypeLike
 from xarray.backends.common import BackendArray
 from xarray.core import indexing
 
@@ -28,10 +31,15 @@ from ..grid import Grid
 from ..source import check_values
 from .schema import CANONICAL_DIMS, Header, VariableInfo, interpret_header
 
+if TYPE_CHECKING:
+    from ..regions import Region
+
 __all__ = ["FrameSource", "open_frames"]
 
 
-def open_frames(path, window=None, halo: int = 1, *, keep_open: bool = True) -> FrameSource:
+def open_frames(
+    path: str | os.PathLike, window: ArrayLike | Region | None = None, halo: int = 1, *, keep_open: bool = True
+) -> FrameSource:
     """Open a NetCDF or HDF5 field file for frame-by-frame reading (header only).
 
     The library is chosen from the file's first bytes, then its suffix
@@ -104,7 +112,14 @@ class FrameSource:
 
     format = "?"
 
-    def __init__(self, path, *, window=None, halo: int = 1, keep_open: bool = True):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        window: ArrayLike | Region | None = None,
+        halo: int = 1,
+        keep_open: bool = True,
+    ) -> None:
         self.path = Path(path)
         self._keep_open = bool(keep_open)
         self._handle = None
@@ -292,7 +307,7 @@ class FrameSource:
             check_values({name: view}, f"{self.path}, frame {k} (time {self.times[k]:.9g}){block}", error=FieldFileError)
 
     # -- public ------------------------------------------------------------
-    def read_frame(self, i=0, names: Iterable[str] | str | None = None) -> dict[str, np.ndarray]:
+    def read_frame(self, i: int = 0, names: Iterable[str] | str | None = None) -> dict[str, np.ndarray]:
         """Read frame ``i`` (the window only, when one was given).
 
         Parameters
@@ -316,7 +331,7 @@ class FrameSource:
                 out[name] = self._read_block(name, None if self.times is None else k, self.slices)
         return out
 
-    def read_all(self, names=None) -> dict[str, np.ndarray]:
+    def read_all(self, names: Iterable[str] | str | None = None) -> dict[str, np.ndarray]:
         """Every frame of each variable: arrays with a leading time axis for a sequence file."""
         names = self._names(names)
         out = {}
@@ -325,16 +340,16 @@ class FrameSource:
                 out[name] = self._read_block(name, None if self.times is None else slice(0, len(self)), self.slices)
         return out
 
-    def check_grid(self, expected) -> None:
+    def check_grid(self, expected: Grid | None) -> None:
         """Raise :class:`FieldFileError` unless the file's grid agrees with ``expected`` (a Grid; None skips)."""
         if isinstance(expected, Grid) and not self.file_grid.isclose(expected):
             raise FieldFileError(f"the file's grid {self.file_grid} differs from the grid asked for {expected}", self.path)
 
-    def frame_dataset(self, i=0, names=None) -> xr.Dataset:
+    def frame_dataset(self, i: int = 0, names: Iterable[str] | str | None = None) -> xr.Dataset:
         """Frame ``i`` as a steady field dataset (SPEC §2) on :attr:`grid`."""
         return self._dataset(self.read_frame(i, names), time=None)
 
-    def load(self, names=None, dtype=None) -> xr.Dataset:
+    def load(self, names: Iterable[str] | str | None = None, dtype: DTypeLike | None = None) -> xr.Dataset:
         """The whole file (window applied) as an in-memory field dataset.
 
         ``dtype`` (e.g. ``"float64"``) converts the values; by default they
@@ -353,7 +368,7 @@ class FrameSource:
             ds["time"].attrs.update(self.time_attrs)
         return ds
 
-    def to_dataset(self, names=None) -> xr.Dataset:
+    def to_dataset(self, names: Iterable[str] | str | None = None) -> xr.Dataset:
         """A lazy field dataset: indexing it reads only the frames (and cells) asked for.
 
         The dataset keeps this source open; close it with ``ds.close()``.

@@ -18,6 +18,7 @@ formats accept and refuse the same files.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -149,7 +150,9 @@ def _infer_dims(shape: tuple[int, ...], dims: dict[str, int], nt: int | None) ->
     return None
 
 
-def interpret_header(path, header: Header, fmt: str):
+def interpret_header(
+    path: str | os.PathLike, header: Header, fmt: str
+) -> tuple[Grid, np.ndarray | None, dict[str, VarLayout], dict, dict]:
     """Check a file's header against the data model.
 
     Parameters

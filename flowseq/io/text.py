@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -51,7 +52,9 @@ _WRITE_ROWS = 65536
 # -- header ------------------------------------------------------------------------
 
 
-def parse_header(line: str, path=None, line_no: int | None = None) -> list[tuple[str, list[int]]]:
+def parse_header(
+    line: str, path: str | os.PathLike | None = None, line_no: int | None = None
+) -> list[tuple[str, list[int]]]:
     """The variables of a header line: ``[(name, [value column, ...]), ...]``.
 
     Value columns count from 0 after ``x y z``.  Both header styles are
@@ -211,17 +214,17 @@ def read_text(
 
 
 def read_points(
-    path,
+    path: str | os.PathLike,
     *,
-    reader,
-    coords_reader,
-    layout,
-    grid,
+    reader: Callable[..., Iterable[tuple[np.ndarray, np.ndarray]]],
+    coords_reader: Callable[[bool], Iterable[tuple[np.ndarray, np.ndarray]]],
+    layout: Sequence[tuple[str, int, int]],
+    grid: Grid | Literal["infer"],
     interpolate: bool,
     regular_mesh: bool,
     progress: bool,
     source_format: str,
-    units=None,
+    units: Mapping[str, str] | None = None,
 ) -> xr.Dataset:
     """Bin the rows of ``reader()`` (``x y z`` then value columns) into a field (text and CSV)."""
     if not regular_mesh:

@@ -11,13 +11,16 @@ time.  The file appears only when writing ended without an error
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
+from numpy.typing import DTypeLike
 
 from ..errors import FieldError, FlowseqError, SequenceError
 from ..field import LONG_NAMES, SPATIAL_DIMS
@@ -29,7 +32,7 @@ from .schema import CANONICAL_DIMS, COORDINATE_NAMES, STORAGE_DTYPES, clean_attr
 __all__ = ["FrameWriter", "open_frame_writer", "write_dataset", "check_storage_dtype"]
 
 
-def open_frame_writer(path, grid: Grid, variables: Mapping[str, int], **kwargs) -> FrameWriter:
+def open_frame_writer(path: str | os.PathLike, grid: Grid, variables: Mapping[str, int], **kwargs: Any) -> FrameWriter:
     """A :class:`FrameWriter` for ``path`` by its suffix: ``.h5``/``.hdf5`` HDF5, ``.nc`` NetCDF.
 
     ``kwargs`` are those of :class:`FrameWriter`.
@@ -45,7 +48,7 @@ def open_frame_writer(path, grid: Grid, variables: Mapping[str, int], **kwargs) 
 
 
 
-def check_storage_dtype(dtype) -> np.dtype:
+def check_storage_dtype(dtype: DTypeLike | None) -> np.dtype:
     """The storage dtype for a writer: float32 or float64."""
     if dtype is None:
         return np.dtype(np.float64)
@@ -97,19 +100,19 @@ class FrameWriter:
 
     def __init__(
         self,
-        path,
+        path: str | os.PathLike,
         grid: Grid,
         variables: Mapping[str, int],
         *,
         nframes: int | None = None,
         attrs: Mapping | None = None,
-        dtype="float64",
+        dtype: DTypeLike | None = "float64",
         force: bool = False,
         units: Mapping[str, str] | None = None,
         var_attrs: Mapping[str, Mapping] | None = None,
         time_attrs: Mapping | None = None,
         _steady: bool = False,
-    ):
+    ) -> None:
         if not isinstance(grid, Grid):
             raise FieldError(f"grid must be a flowseq Grid, got {type(grid).__name__}")
         self.path = Path(path)
@@ -289,7 +292,14 @@ class FrameWriter:
 # -- dataset -> writer ----------------------------------------------------------
 
 
-def write_dataset(writer_cls, ds: xr.Dataset, path, *, force: bool = False, dtype=None) -> Path:
+def write_dataset(
+    writer_cls: type[FrameWriter],
+    ds: xr.Dataset,
+    path: str | os.PathLike,
+    *,
+    force: bool = False,
+    dtype: DTypeLike | None = None,
+) -> Path:
     """Write a field dataset with ``writer_cls`` (a :class:`FrameWriter` subclass).
 
     A dataset with a ``time`` dimension is written frame by frame (one
