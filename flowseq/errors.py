@@ -88,7 +88,9 @@ class FlowseqWarning(UserWarning):
     """Something was done that the user may not have intended."""
 
 
-def as_number(name: str, value: object, *, error: type[FlowseqError] = FlowseqError, nonnegative: bool = False) -> float:
+def as_number(
+    name: str, value: object, *, error: type[FlowseqError] = FlowseqError, nonnegative: bool = False
+) -> float:
     """``value`` as a finite float: the one check of a scalar option.
 
     Parameters

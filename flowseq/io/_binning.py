@@ -101,7 +101,7 @@ def fill_from_neighbours(values: np.ndarray, defined: np.ndarray, shape: Sequenc
 class _Binner:
     """Common part: the per-variable output arrays ``(ncells, ncomp)``."""
 
-    def __init__(self, grid: Grid, layout: Sequence[tuple[str, int, int]], path):
+    def __init__(self, grid: Grid, layout: Sequence[tuple[str, int, int]], path: str | os.PathLike) -> None:
         self.grid = grid
         self.path = path
         #: (name, first value column, number of components)

@@ -125,7 +125,13 @@ class _Range:
 
     __slots__ = ("batches", "nlines", "nbytes", "error")
 
-    def __init__(self, batches, nlines, nbytes, error):
+    def __init__(
+        self,
+        batches: list[tuple[np.ndarray, np.ndarray]],
+        nlines: int,
+        nbytes: int,
+        error: tuple[str, int] | None,
+    ) -> None:
         self.batches = batches
         self.nlines = nlines
         self.nbytes = nbytes

@@ -422,7 +422,9 @@ class FrameSource:
 class _LazyFrameArray(BackendArray):
     """An xarray backend array over one variable of a :class:`FrameSource`."""
 
-    def __init__(self, source: FrameSource, name: str, shape: tuple[int, ...], dtype, has_time: bool):
+    def __init__(
+        self, source: FrameSource, name: str, shape: tuple[int, ...], dtype: DTypeLike, has_time: bool
+    ) -> None:
         self.source = source
         self.name = name
         self.shape = shape

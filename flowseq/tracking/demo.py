@@ -12,7 +12,7 @@ import math
 import os
 import time as _time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ..errors import FlowseqError, OutputExistsError
 from .loop import track
@@ -93,7 +93,7 @@ def run_sample(
     progress: bool = True,
     *,
     plot: bool | None = None,
-    **overrides,
+    **overrides: Any,
 ) -> dict:
     """Run the bundled transient sample: sand grains settling through moving vortices.
 

@@ -11,29 +11,34 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from ..particles import as_vectors
 from .model import Model, step
 from .record import Recorder, check_outputs
 from .validate import check_options, check_output_every, check_particles, check_time_range, check_times
 
+if TYPE_CHECKING:
+    from ..force import DragForce
+
 __all__ = ["track"]
 
 
 def track(
-    drag,
-    positions,
-    velocities,
-    radii,
-    particle_density,
+    drag: DragForce,
+    positions: ArrayLike,
+    velocities: ArrayLike | None,
+    radii: ArrayLike,
+    particle_density: ArrayLike,
     *,
     t_start: float = 0.0,
     t_end: float,
     dt: float,
-    gravity=(0.0, 0.0, -9.81),
+    gravity: ArrayLike = (0.0, 0.0, -9.81),
     buoyancy: bool = False,
     output: str | os.PathLike | None = None,
     output_every: int = 1,

@@ -37,11 +37,15 @@ outside the drag region.  The particle mass is ``4/3 pi r^3 rho_p``.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import ParticleInputError
 from ..kernels import integrate as _k
+
+if TYPE_CHECKING:
+    from ..force import DragForce
 
 __all__ = ["Model", "Linearisation", "step"]
 
@@ -58,7 +62,9 @@ class Linearisation:
 
     __slots__ = ("v", "accel", "beta_perp", "beta_par", "direction")
 
-    def __init__(self, v, accel, beta_perp, beta_par, direction):
+    def __init__(
+        self, v: np.ndarray, accel: np.ndarray, beta_perp: np.ndarray, beta_par: np.ndarray, direction: np.ndarray
+    ) -> None:
         self.v = v  # (N,3) the velocity linearised about
         self.accel = accel  # (N,3) total acceleration F/m + g_eff
         self.beta_perp = beta_perp  # (N,) secant rate |F|/(m |U_rel|)  [1/time]
@@ -82,7 +88,15 @@ class Model:
     :meth:`flowseq.DragForce.compute` does) in the same pass as the force.
     """
 
-    def __init__(self, drag, radii, mass, density, gravity, buoyancy):
+    def __init__(
+        self,
+        drag: DragForce,
+        radii: np.ndarray,
+        mass: np.ndarray,
+        density: np.ndarray,
+        gravity: np.ndarray,
+        buoyancy: bool,
+    ) -> None:
         for attr in ("compute", "fluid_velocity"):
             if not callable(getattr(drag, attr, None)):
                 raise ParticleInputError(

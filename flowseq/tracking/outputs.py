@@ -33,9 +33,11 @@ import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from ..errors import OutputExistsError
 from ..io._atomic import atomic_output, check_writable
@@ -161,15 +163,15 @@ class TrajectoryWriter:
         path: str | os.PathLike,
         n: int,
         *,
-        radii=None,
-        density=None,
-        ids=None,
+        radii: ArrayLike | None = None,
+        density: ArrayLike | None = None,
+        ids: ArrayLike | None = None,
         force: bool = False,
         flush_every: int = 10,
         length_unit: str = "m",
         time_unit: str = "s",
         attrs: Mapping | None = None,
-    ):
+    ) -> None:
         import netCDF4
 
         self.path = check_trajectory_target(path, force)
@@ -219,7 +221,9 @@ class TrajectoryWriter:
             self.part.unlink(missing_ok=True)
             raise
 
-    def append(self, time: float, positions: np.ndarray, velocities: np.ndarray, exit_time=None) -> None:
+    def append(
+        self, time: float, positions: np.ndarray, velocities: np.ndarray, exit_time: ArrayLike | None = None
+    ) -> None:
         """Add one observation: all particles at ``time`` (and the exit times known so far)."""
         if exit_time is not None:
             self._exit_time = np.array(exit_time, dtype=np.float64)
@@ -285,14 +289,14 @@ class TrajectoryWriter:
 
 
 def trajectory_dataset(
-    times,
-    positions,
-    velocities,
+    times: ArrayLike,
+    positions: ArrayLike,
+    velocities: ArrayLike,
     *,
-    radii=None,
-    density=None,
-    ids=None,
-    exit_time=None,
+    radii: ArrayLike | None = None,
+    density: ArrayLike | None = None,
+    ids: ArrayLike | None = None,
+    exit_time: ArrayLike | None = None,
     length_unit: str = "m",
     time_unit: str = "s",
     attrs: Mapping | None = None,
@@ -339,7 +343,7 @@ def trajectory_dataset(
     return xr.decode_cf(raw)
 
 
-def open_trajectories(path: str | os.PathLike, **kwargs) -> xr.Dataset:
+def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """Open a trajectory file written by :func:`flowseq.track`, variables as ``(trajectory, obs)``.
 
     Works on a finished file and on the ``.part`` file of an interrupted or
@@ -426,7 +430,9 @@ class VTKSeriesWriter:
         el.set("format", "binary" if self.binary else "ascii")
         el.text = _b64_block(arr) if self.binary else _ascii_block(arr)
 
-    def write(self, time: float, positions, velocities, radii, ids=None) -> Path:
+    def write(
+        self, time: float, positions: ArrayLike, velocities: ArrayLike, radii: ArrayLike, ids: ArrayLike | None = None
+    ) -> Path:
         """Write one output step; returns the ``.vtp`` path."""
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         vel = np.ascontiguousarray(velocities, dtype=np.float64)

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
 
 from ..errors import FlowseqError
+
+if TYPE_CHECKING:
+    from ..force import DragForce
 
 __all__ = ["plot_trajectories"]
 
@@ -35,7 +39,7 @@ def plot_trajectories(
     trajectories: xr.Dataset,
     path: str | os.PathLike,
     *,
-    drag=None,
+    drag: DragForce | None = None,
     time: float | None = None,
     plane: str = "xz",
     offset: float | None = None,

@@ -19,7 +19,9 @@ from .outputs import TrajectoryWriter, VTKSeriesWriter, check_trajectory_target,
 __all__ = ["check_outputs", "Recorder"]
 
 
-def check_outputs(output, vtk, plot, force: bool) -> None:
+def check_outputs(
+    output: str | os.PathLike | None, vtk: str | os.PathLike | None, plot: str | os.PathLike | None, force: bool
+) -> None:
     """Refuse an existing ``plot`` or trajectory file (or a missing matplotlib) before anything is written.
 
     The VTK folder is checked when its writer is created, which writes nothing.

@@ -5,16 +5,28 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ParticleInputError
 from ..particles import as_per_particle, as_vectors
+
+if TYPE_CHECKING:
+    from ..regions import Region
 
 __all__ = ["seed_particles"]
 
 
 def seed_particles(
-    region, n: int, radius, *, seed=None, rng: np.random.Generator | None = None, velocity=None
+    region: Region,
+    n: int,
+    radius: ArrayLike,
+    *,
+    seed: int | None = None,
+    rng: np.random.Generator | None = None,
+    velocity: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Place ``n`` particles uniformly at random inside ``region``.
 

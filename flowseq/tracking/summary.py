@@ -8,13 +8,18 @@ bundled sample (:func:`flowseq.tracking.demo.run_sample`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import xarray as xr
+
+if TYPE_CHECKING:
+    from ..regions import Region
 
 __all__ = ["summarise", "summary_text"]
 
 
-def summarise(ds: xr.Dataset, start: np.ndarray, region) -> dict:
+def summarise(ds: xr.Dataset, start: np.ndarray, region: Region) -> dict:
     """The end state of the trajectories ``ds`` of particles that started at ``start``.
 
     Parameters

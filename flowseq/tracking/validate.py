@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ParticleInputError, TimeRangeError, as_number
 from ..particles import as_per_particle, as_vectors
+
+if TYPE_CHECKING:
+    from ..force import DragForce
 
 __all__ = [
     "Particles",
@@ -43,7 +47,7 @@ class Particles(NamedTuple):
         return (4.0 / 3.0) * math.pi * self.radii**3 * self.density
 
 
-def finite_scalar(name: str, value) -> float:
+def finite_scalar(name: str, value: object) -> float:
     """``value`` as a finite float.
 
     Raises
@@ -54,7 +58,9 @@ def finite_scalar(name: str, value) -> float:
     return as_number(name, value, error=ParticleInputError)
 
 
-def check_particles(positions, velocities, radii, particle_density) -> Particles:
+def check_particles(
+    positions: ArrayLike, velocities: ArrayLike | None, radii: ArrayLike, particle_density: ArrayLike
+) -> Particles:
     """Check the particle arguments of :func:`flowseq.track` (``velocities=None``: at rest).
 
     Raises
@@ -73,7 +79,7 @@ def check_particles(positions, velocities, radii, particle_density) -> Particles
     return Particles(pos, vel, rad, rho_p)
 
 
-def check_times(t_start, t_end, dt) -> tuple[float, float, float]:
+def check_times(t_start: float, t_end: float, dt: float) -> tuple[float, float, float]:
     """``(t_start, t_end, dt)`` as floats, with ``dt > 0`` and ``t_end >= t_start``.
 
     Raises
@@ -91,7 +97,7 @@ def check_times(t_start, t_end, dt) -> tuple[float, float, float]:
     return t0, t1, step
 
 
-def check_output_every(output_every) -> int:
+def check_output_every(output_every: int) -> int:
     """``output_every`` as a positive int.
 
     Raises
@@ -118,7 +124,7 @@ def check_options(on_exit: str, callback: Callable | None) -> None:
         raise ParticleInputError(f"callback must be callable, got {type(callback).__name__}")
 
 
-def check_time_range(drag, t0: float, t1: float) -> None:
+def check_time_range(drag: DragForce, t0: float, t1: float) -> None:
     """Fail before the run, not in its middle, when a non-periodic sequence does not cover it.
 
     Raises
