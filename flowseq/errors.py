@@ -90,7 +90,7 @@ class FlowseqWarning(UserWarning):
     """Something was done that the user may not have intended."""
 
 
-def check_option(name: str, value, alias) -> str:
+def check_option(name: str, value: object, alias: object) -> str:
     """Check ``value`` against the choices of the ``typing.Literal`` ``alias``.
 
     Raises
@@ -105,7 +105,9 @@ def check_option(name: str, value, alias) -> str:
     return value
 
 
-def as_number(name: str, value, *, error: type[FlowseqError] = FlowseqError, nonnegative: bool = False) -> float:
+def as_number(
+    name: str, value: object, *, error: type[FlowseqError] = FlowseqError, nonnegative: bool = False
+) -> float:
     """``value`` as a finite float: the one check of a scalar option.
 
     Parameters

@@ -17,7 +17,7 @@ import collections
 import math
 import os
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -125,7 +125,13 @@ class _Range:
 
     __slots__ = ("batches", "nlines", "nbytes", "error")
 
-    def __init__(self, batches, nlines, nbytes, error):
+    def __init__(
+        self,
+        batches: list[tuple[np.ndarray, np.ndarray]],
+        nlines: int,
+        nbytes: int,
+        error: tuple[str, int] | None,
+    ) -> None:
         self.batches = batches
         self.nlines = nlines
         self.nbytes = nbytes
@@ -185,11 +191,11 @@ class RowReader:
         colmap: Sequence[int],
         names: Sequence[str],
         delimiter: str | None = None,
-        progress=False,
+        progress: bool | Callable[[int], object] = False,
         chunk_bytes: int | None = None,
         batch_rows: int | None = None,
         threads: int | None = None,
-    ):
+    ) -> None:
         self.path = path
         self.offset = int(offset)
         self.first_line = int(first_line)
