@@ -69,7 +69,10 @@ def main() -> None:
         write_frame(txt, n, "%.6e")
         t0 = time.perf_counter()
         out = subprocess.run(
-            [sys.executable, "-c", _CONVERT_CHILD, str(txt), str(nc), str(n)], capture_output=True, text=True, check=True
+            [sys.executable, "-c", _CONVERT_CHILD, str(txt), str(nc), str(n)],
+            capture_output=True,
+            text=True,
+            check=True,
         )
         t_convert = time.perf_counter() - t0
         grown = int(out.stdout.strip().splitlines()[-1])

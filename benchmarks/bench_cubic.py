@@ -86,14 +86,18 @@ def sequence(flow, grid, fpp, method):
     times = np.linspace(0.0, PERIOD, fpp + 1)  # last frame == first: default period
     u = np.stack([flow(t, X, Y, Z) for t in times])
     u[-1] = u[0]
-    return sequence_from_dataset(make_field(grid, {"U_fluid": u}, time=times), periodic=True,
-                                 time_interpolation=method, prefetch=False)
+    return sequence_from_dataset(
+        make_field(grid, {"U_fluid": u}, time=times), periodic=True, time_interpolation=method, prefetch=False
+    )
 
 
 def errors(flow, grid, fpp, method, rng, ntimes=200, npos=200):
     seq = sequence(flow, grid, fpp, method)
-    drag = flowseq.DragForce(seq, model=flowseq.Stokes(fluid_viscosity=1e-3, fluid_density=1.0),
-                             region=flowseq.Block(*np.ravel(np.column_stack([grid.lo, grid.hi]))))
+    drag = flowseq.DragForce(
+        seq,
+        model=flowseq.Stokes(fluid_viscosity=1e-3, fluid_density=1.0),
+        region=flowseq.Block(*np.ravel(np.column_stack([grid.lo, grid.hi]))),
+    )
     pts_c = grid.center_points()
     h = grid.spacing
     e_c, e_r = [], []
@@ -115,13 +119,17 @@ def accuracy(plot: bool) -> bool:
     for name, (flow, grid, target) in FLOWS.items():
         results[name] = {}
         print(f"[accuracy] {name}: RMS / max error of the fluid velocity at random cell centres and times")
-        print(f"  {'frames/period':>13} | {'linear rms':>10} {'max':>9} | {'cubic rms':>10} {'max':>9} | cubic/linear | (random pos: lin, cub rms)")
+        print(
+            f"  {'frames/period':>13} | {'linear rms':>10} {'max':>9} | {'cubic rms':>10} {'max':>9} | cubic/linear | (random pos: lin, cub rms)"
+        )
         for fpp in FPP:
             lin = errors(flow, grid, fpp, "linear", rng)
             cub = errors(flow, grid, fpp, "cubic", rng)
             results[name][fpp] = (lin, cub)
-            print(f"  {fpp:>13} | {lin[0]:10.3e} {lin[1]:9.2e} | {cub[0]:10.3e} {cub[1]:9.2e} | {cub[0] / lin[0]:12.3f} |"
-                  f" ({lin[2]:.2e}, {cub[2]:.2e})")
+            print(
+                f"  {fpp:>13} | {lin[0]:10.3e} {lin[1]:9.2e} | {cub[0]:10.3e} {cub[1]:9.2e} | {cub[0] / lin[0]:12.3f} |"
+                f" ({lin[2]:.2e}, {cub[2]:.2e})"
+            )
         for label, j in (("linear", 0), ("cubic", 1)):
             e = [results[name][f][j][0] for f in FPP]
             orders = [math.log2(e[i] / e[i + 1]) for i in range(len(FPP) - 1)]
@@ -129,7 +137,9 @@ def accuracy(plot: bool) -> bool:
         r16 = results[name][16][1][0] / results[name][16][0][0]
         if target:
             ok &= r16 <= 0.25
-            print(f"  at 16 frames/period cubic/linear = {r16:.3f} (target <= 0.25): {'OK' if r16 <= 0.25 else 'MISSED'}")
+            print(
+                f"  at 16 frames/period cubic/linear = {r16:.3f} (target <= 0.25): {'OK' if r16 <= 0.25 else 'MISSED'}"
+            )
         else:
             print(f"  at 16 frames/period cubic/linear = {r16:.3f} (under-resolved in time: no target)")
     if plot:
@@ -188,11 +198,15 @@ def throughput(n: int, cells: int) -> None:
     print(f"[throughput] {n:.0e} particles, {cells}^3 cells")
     for blend in ("kernel", "grid"):
         lin, cub = res[blend, "linear"][0], res[blend, "cubic"][0]
-        print(f"  blend={blend!r}: linear ({res[blend, 'linear'][1]} term(s)) {lin * 1e3:8.1f} ms, "
-              f"cubic ({res[blend, 'cubic'][1]} term(s)) {cub * 1e3:8.1f} ms")
+        print(
+            f"  blend={blend!r}: linear ({res[blend, 'linear'][1]} term(s)) {lin * 1e3:8.1f} ms, "
+            f"cubic ({res[blend, 'cubic'][1]} term(s)) {cub * 1e3:8.1f} ms"
+        )
         print(f"    ratio cubic throughput / linear ({blend}) : {lin / cub:6.2f}x   (target >= 0.6x)")
-    print(f"  ratio cubic blend='grid' / linear blend='kernel': "
-          f"{res['kernel', 'linear'][0] / res['grid', 'cubic'][0]:6.2f}x")
+    print(
+        f"  ratio cubic blend='grid' / linear blend='kernel': "
+        f"{res['kernel', 'linear'][0] / res['grid', 'cubic'][0]:6.2f}x"
+    )
 
 
 def _timed(fn) -> float:

@@ -95,8 +95,10 @@ def main(argv=None) -> int:
 
     drag = _field_drag()
     print(f"drag: {drag!r}")
-    print(f"{args.n:.3g} particles in chunks of {args.chunk:.3g}; machine: {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.2f} at start")
+    print(
+        f"{args.n:.3g} particles in chunks of {args.chunk:.3g}; machine: {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.2f} at start"
+    )
     best = {1: float("inf"), 2: float("inf")}
     totals: dict[int, np.ndarray] = {}
     for _ in range(args.rounds):

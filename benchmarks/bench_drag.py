@@ -170,9 +170,11 @@ def main(argv=None):
 
     import flowseq
 
-    print(f"flowseq benchmark: {n_cells}^3 field, {n_part:.0e} particles, Schiller-Naumann, "
-          f"numba {numba.__version__}, {numba.get_num_threads()} threads, median of {rep}, "
-          f"last-level cache {last_level_cache()}")
+    print(
+        f"flowseq benchmark: {n_cells}^3 field, {n_part:.0e} particles, Schiller-Naumann, "
+        f"numba {numba.__version__}, {numba.get_num_threads()} threads, median of {rep}, "
+        f"last-level cache {last_level_cache()}"
+    )
     grid, field, u, pos, vel, rad, law, region = build(n_cells, n_part)
     drag = flowseq.DragForce(field, law, region=region)
     out = np.empty((n_part, 3))
@@ -236,17 +238,23 @@ def main(argv=None):
             f()
             times[k].append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in times.items()}
-    t_fs, t_sp, t_lb, t_sorted, t_32, t_2f = (med[k] for k in ("flowseq", "scipy", "take", "sorted", "float32", "2-frame"))
+    t_fs, t_sp, t_lb, t_sorted, t_32, t_2f = (
+        med[k] for k in ("flowseq", "scipy", "take", "sorted", "float32", "2-frame")
+    )
     t_small = med["small"] / 20
     rate = n_part / t_fs
     rate_small = n_small / t_small
     print(f"\nflowseq DragForce.compute        {t_fs * 1e3:8.1f} ms   {rate:.3g} particles/s")
-    print(f"scipy RGI + numpy drag           {t_sp * 1e3:8.1f} ms   {n_part / t_sp:.3g} particles/s   (max rel diff {err:.1e})")
+    print(
+        f"scipy RGI + numpy drag           {t_sp * 1e3:8.1f} ms   {n_part / t_sp:.3g} particles/s   (max rel diff {err:.1e})"
+    )
     print(f"lower bound: np.take 8 corners   {t_lb * 1e3:8.1f} ms   {n_part / t_lb:.3g} particles/s")
     print(f"flowseq, particles sorted by cell{t_sorted * 1e3:8.1f} ms   {n_part / t_sorted:.3g} particles/s")
     print(f"flowseq at 1e4 particles         {t_small * 1e3:8.3f} ms   {rate_small:.3g} particles/s")
-    print(f"flowseq, float32 storage         {t_32 * 1e3:8.1f} ms   {n_part / t_32:.3g} particles/s   "
-          f"U memory {mem32 / 2**20:.0f} MiB vs {mem64 / 2**20:.0f} MiB")
+    print(
+        f"flowseq, float32 storage         {t_32 * 1e3:8.1f} ms   {n_part / t_32:.3g} particles/s   "
+        f"U memory {mem32 / 2**20:.0f} MiB vs {mem64 / 2**20:.0f} MiB"
+    )
     print(f"flowseq, 2-frame time blend      {t_2f * 1e3:8.1f} ms   {n_part / t_2f:.3g} particles/s")
 
     p1, v1, r1, o1 = pos[:1].copy(), vel[:1].copy(), rad[:1].copy(), np.empty((1, 3))
@@ -265,14 +273,18 @@ def main(argv=None):
         for _ in range(2000):
             drag.compute(p1, v1, r1)
         lat_alloc.append((time.perf_counter() - t0) / 2000)
-    print(f"flowseq, 1 particle (latency)    {t_one * 1e6:8.1f} us with out=, {statistics.median(lat_alloc) * 1e6:.1f} us without")
+    print(
+        f"flowseq, 1 particle (latency)    {t_one * 1e6:8.1f} us with out=, {statistics.median(lat_alloc) * 1e6:.1f} us without"
+    )
 
     print("\nJIT compile (fresh NUMBA_CACHE_DIR, two subprocesses, 16^3 field):")
     try:
         cold, warm = jit_cache_check()
         for label in ("serial", "parallel"):
-            print(f"  {label:8s} first call: process 1 {cold[label][0]:6.2f} s (compile), process 2 {warm[label][0]:6.3f} s "
-                  f"(cache); later calls {warm[label][1] * 1e3:.3f} ms (median)")
+            print(
+                f"  {label:8s} first call: process 1 {cold[label][0]:6.2f} s (compile), process 2 {warm[label][0]:6.3f} s "
+                f"(cache); later calls {warm[label][1] * 1e3:.3f} ms (median)"
+            )
         print(f"  import flowseq: {cold['import']:.2f} s / {warm['import']:.2f} s")
         cache_ok = warm["serial"][0] < 0.2 * cold["serial"][0] and warm["parallel"][0] < 0.2 * cold["parallel"][0]
     except subprocess.CalledProcessError as exc:  # pragma: no cover
@@ -289,8 +301,10 @@ def main(argv=None):
     print(f"  float32 storage speed-up, memory            {t_fs / t_32:6.2f}x, {mem32 / mem64:.2f} of float64")
     print(f"  2-frame blend time / steady time            {t_2f / t_fs:6.2f}")
     if cold:
-        print(f"  on-disk cache removes the compile time      {'yes' if cache_ok else 'NO'} "
-              f"(parallel first call {cold['parallel'][0]:.2f} s -> {warm['parallel'][0]:.3f} s)")
+        print(
+            f"  on-disk cache removes the compile time      {'yes' if cache_ok else 'NO'} "
+            f"(parallel first call {cold['parallel'][0]:.2f} s -> {warm['parallel'][0]:.3f} s)"
+        )
 
 
 if __name__ == "__main__":

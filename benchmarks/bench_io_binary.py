@@ -60,8 +60,9 @@ def main(argv=None) -> None:
         paths = {"NetCDF": tmp / "seq.nc", "HDF5": tmp / "seq.h5"}
         for label, path in paths.items():
             t0 = time.perf_counter()
-            with writer.open_frame_writer(path, grid, {"U_fluid": 3, "rho_fluid": 1}, nframes=args.frames,
-                                           dtype=np.dtype(dtype).name) as w:
+            with writer.open_frame_writer(
+                path, grid, {"U_fluid": 3, "rho_fluid": 1}, nframes=args.frames, dtype=np.dtype(dtype).name
+            ) as w:
                 for k in range(args.frames):
                     w.write(float(k), {"U_fluid": u + k, "rho_fluid": rho})
             print(f"write {label:7s} {args.frames} frames: {time.perf_counter() - t0:.2f} s")
@@ -101,13 +102,17 @@ def main(argv=None) -> None:
             t = best(lambda: src.read_frame(next(counter) % args.frames), args.repeat)
             wbytes = src.frame_nbytes
             src.close()
-            print(f"{label:7s} windowed {src.grid.shape} read: {t * 1e3:8.2f} ms "
-                  f"({wbytes / t / 2**30:.2f} GiB/s; {wbytes / frame_bytes:.1%} of the frame)")
+            print(
+                f"{label:7s} windowed {src.grid.shape} read: {t * 1e3:8.2f} ms "
+                f"({wbytes / t / 2**30:.2f} GiB/s; {wbytes / frame_bytes:.1%} of the frame)"
+            )
             t = best(lambda: module.open_frames(path).close(), args.repeat)
             print(f"{label:7s} open_frames (header only) + close: {t * 1e3:8.2f} ms")
         nc, h5 = results[("NetCDF", True)], results[("HDF5", True)]
         print(f"\nNetCDF / HDF5 frame read time (kept open): {nc / h5:.2f}")
-        print(f"reopen / keep-open: NetCDF {results[('NetCDF', False)] / nc:.2f}, HDF5 {results[('HDF5', False)] / h5:.2f}")
+        print(
+            f"reopen / keep-open: NetCDF {results[('NetCDF', False)] / nc:.2f}, HDF5 {results[('HDF5', False)] / h5:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -72,8 +72,10 @@ def main(argv=None) -> None:
     print(f"field {n_cells}^3 float64, {n_part} particles (all inside the MRF cylinder), Schiller-Naumann")
     print(f"load average (1 min) before {load0[0]:.2f}, after {load1[0]:.2f}; cores {os.cpu_count()}")
     for k, v in med.items():
-        print(f"  {k:7s} median {v * 1e3:8.2f} ms  ({n_part / v / 1e6:6.2f} Mparticles/s)  "
-              f"[min {min(times[k]) * 1e3:.2f} ms, {rounds} rounds]")
+        print(
+            f"  {k:7s} median {v * 1e3:8.2f} ms  ({n_part / v / 1e6:6.2f} Mparticles/s)  "
+            f"[min {min(times[k]) * 1e3:.2f} ms, {rounds} rounds]"
+        )
     ratio = med["no MRF"] / med["MRF"]
     print(f"MRF / no-MRF throughput ratio: {ratio:.3f}  (target >= 0.7)")
 

@@ -115,22 +115,32 @@ def main(argv=None) -> None:
     base = results.pop("steady")[0]
     mem = results.pop("memory")[0]
     b = base.mean()
-    print(f"[prefetch] {args.frames} frames of {args.cells}^3, {args.n:.0e} particles, {steps} steps, "
-          f"a frame switch every {STEPS_PER_FRAME} steps")
+    print(
+        f"[prefetch] {args.frames} frames of {args.cells}^3, {args.n:.0e} particles, {steps} steps, "
+        f"a frame switch every {STEPS_PER_FRAME} steps"
+    )
     print(f"  frame load time                        : {load * 1e3:8.1f} ms")
-    print(f"  compute between switches (steady x{STEPS_PER_FRAME}) : {b * STEPS_PER_FRAME * 1e3:8.1f} ms"
-          f"  -> load {'<' if load < b * STEPS_PER_FRAME else '>='} compute")
+    print(
+        f"  compute between switches (steady x{STEPS_PER_FRAME}) : {b * STEPS_PER_FRAME * 1e3:8.1f} ms"
+        f"  -> load {'<' if load < b * STEPS_PER_FRAME else '>='} compute"
+    )
     print(f"  mean step, steady in-memory (baseline) : {b * 1e3:8.2f} ms")
     for (blend, prefetch), (arr, st) in results.items():
         label = f"files, blend={blend!r:8} prefetch {'on ' if prefetch else 'off'}"
-        print(f"  mean step, {label}: {arr.mean() * 1e3:8.2f} ms  ratio {arr.mean() / b:5.2f}x  "
-              f"(max step {arr.max() * 1e3:.1f} ms; waits {st['waits']}, prefetched {st['prefetch_loads']})")
-    print(f"  mean step, all frames in memory, blend='kernel'       : {mem.mean() * 1e3:8.2f} ms  "
-          f"ratio {mem.mean() / b:5.2f}x  (the cost of blending 2 frames per particle; no I/O)")
+        print(
+            f"  mean step, {label}: {arr.mean() * 1e3:8.2f} ms  ratio {arr.mean() / b:5.2f}x  "
+            f"(max step {arr.max() * 1e3:.1f} ms; waits {st['waits']}, prefetched {st['prefetch_loads']})"
+        )
+    print(
+        f"  mean step, all frames in memory, blend='kernel'       : {mem.mean() * 1e3:8.2f} ms  "
+        f"ratio {mem.mean() / b:5.2f}x  (the cost of blending 2 frames per particle; no I/O)"
+    )
     on_k, on_g = results["kernel", True][0].mean(), results["grid", True][0].mean()
     print(f"  ratio prefetch on / steady, blend='kernel'            : {on_k / b:6.2f}x   (target <= 1.2x)")
     print(f"  ratio prefetch on / steady, blend='grid'              : {on_g / b:6.2f}x   (target <= 1.2x)")
-    print(f"  ratio prefetch on / in-memory transient (kernel)      : {on_k / mem.mean():6.2f}x   (1 = loads fully hidden)")
+    print(
+        f"  ratio prefetch on / in-memory transient (kernel)      : {on_k / mem.mean():6.2f}x   (1 = loads fully hidden)"
+    )
 
 
 if __name__ == "__main__":

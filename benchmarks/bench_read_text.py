@@ -122,7 +122,9 @@ def main(argv=None) -> None:
         if not path.exists():
             write_frame(path, n, args.fmt)
         size_mb = path.stat().st_size / 1e6
-        print(f"file: {n}^3 = {n**3:,} lines, {size_mb:.1f} MB, values {args.fmt} (ready in {time.perf_counter() - t0:.1f} s)")
+        print(
+            f"file: {n}^3 = {n**3:,} lines, {size_mb:.1f} MB, values {args.fmt} (ready in {time.perf_counter() - t0:.1f} s)"
+        )
 
         # warm-up on a tiny file: numba kernels compiled or loaded from cache
         tiny = Path(tmp) / "tiny.txt"

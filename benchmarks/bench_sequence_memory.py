@@ -82,9 +82,14 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--cells", type=int, default=64)
-    ap.add_argument("--n", type=int, default=20_000, help="particles (the issue's size is 100000; the default is "
-                    "smaller so that the two runs stay within ~2 minutes on a shared 2-core box; the memory "
-                    "held for particles is the same in both runs)")
+    ap.add_argument(
+        "--n",
+        type=int,
+        default=20_000,
+        help="particles (the issue's size is 100000; the default is "
+        "smaller so that the two runs stay within ~2 minutes on a shared 2-core box; the memory "
+        "held for particles is the same in both runs)",
+    )
     ap.add_argument("--child")
     ap.add_argument("--steps", type=int)
     ap.add_argument("--periodic", action="store_true")
@@ -100,14 +105,20 @@ def main(argv=None) -> None:
         short_run = run_child(short_seq, True, steps, args.n)
     extra = (long_run["rss_kb"] - short_run["rss_kb"]) * 1024
     mb = 1024 * 1024
-    print(f"[memory] {args.frames} frames of {args.cells}^3 (U float64, {frame_bytes / mb:.1f} MB/frame), "
-          f"{steps} steps at dt = spacing/10, {args.n:.0e} particles")
-    print(f"  peak RSS, {args.frames}-frame run : {long_run['rss_kb'] / 1024:8.1f} MB  ({long_run['seconds']:.1f} s, "
-          f"loads {long_run['stats']['loads']}, prefetched {long_run['stats']['prefetch_loads']}, "
-          f"max frames held {long_run['stats']['max_held']})")
+    print(
+        f"[memory] {args.frames} frames of {args.cells}^3 (U float64, {frame_bytes / mb:.1f} MB/frame), "
+        f"{steps} steps at dt = spacing/10, {args.n:.0e} particles"
+    )
+    print(
+        f"  peak RSS, {args.frames}-frame run : {long_run['rss_kb'] / 1024:8.1f} MB  ({long_run['seconds']:.1f} s, "
+        f"loads {long_run['stats']['loads']}, prefetched {long_run['stats']['prefetch_loads']}, "
+        f"max frames held {long_run['stats']['max_held']})"
+    )
     print(f"    peak RSS over the run (MB): {long_run['trace_mb']}")
-    print(f"  peak RSS, 2-frame run        : {short_run['rss_kb'] / 1024:8.1f} MB  ({short_run['seconds']:.1f} s, "
-          f"loads {short_run['stats']['loads']})")
+    print(
+        f"  peak RSS, 2-frame run        : {short_run['rss_kb'] / 1024:8.1f} MB  ({short_run['seconds']:.1f} s, "
+        f"loads {short_run['stats']['loads']})"
+    )
     print(f"    peak RSS over the run (MB): {short_run['trace_mb']}")
     print(f"  excess                       : {extra / mb:8.1f} MB = {extra / frame_bytes:.2f} frames (target <= 4)")
 

@@ -42,8 +42,10 @@ def main(n: int = 100_000, steps: int = 20, dt: float = 0.005) -> None:
             fn()
             acc.append(time.perf_counter() - t0)
     base, tracked = min(base), min(tracked)
-    print(f"N = {n}, {steps} steps: track {tracked / steps * 1e3:.1f} ms/step, "
-          f"baseline 2 x DragForce.compute {base / steps * 1e3:.1f} ms/step")
+    print(
+        f"N = {n}, {steps} steps: track {tracked / steps * 1e3:.1f} ms/step, "
+        f"baseline 2 x DragForce.compute {base / steps * 1e3:.1f} ms/step"
+    )
     print(f"ratio track / (2 x DragForce.compute) = {tracked / base:.2f}")
 
 

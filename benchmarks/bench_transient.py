@@ -92,8 +92,12 @@ def throughput(n: int, cells: int) -> None:
         t_scipy = best_of(lambda: numpy_scipy_drag(grid, frames, (0.7, 0.3), pos, vel, rad, nu, rho), repeat=1)
         t_flowseq = timings["kernel"]
     print(f"[transient] {n:.0e} particles, {cells}^3 cells, 2 frames blended (linear)")
-    print(f"  flowseq DragForce(FlowSequence).compute : {t_flowseq * 1e3:8.1f} ms  (blend='kernel', frames blended per particle)")
-    print(f"  same, blend='grid'                      : {timings['grid'] * 1e3:8.1f} ms  (frames blended once per time)")
+    print(
+        f"  flowseq DragForce(FlowSequence).compute : {t_flowseq * 1e3:8.1f} ms  (blend='kernel', frames blended per particle)"
+    )
+    print(
+        f"  same, blend='grid'                      : {timings['grid'] * 1e3:8.1f} ms  (frames blended once per time)"
+    )
     print(f"  scipy RGI x2 + numpy blend + drag       : {t_scipy * 1e3:8.1f} ms")
     print(f"  ratio (scipy / flowseq)                 : {t_scipy / t_flowseq:8.1f}x   (target >= 15x)")
     print(f"  ratio (scipy / flowseq blend='grid')    : {t_scipy / timings['grid']:8.1f}x")
@@ -114,7 +118,9 @@ def opening(nframes: int = 1000) -> None:
         t_open = best_of(lambda: open_sequence(folder / "seq.txt").close())
         with open_sequence(folder / "seq.txt") as seq:
             loads = seq.stats.loads
-    print(f"[open] sequence file of {nframes} frames: {t_open * 1e3:.1f} ms (target <= 1000 ms), frames loaded: {loads}")
+    print(
+        f"[open] sequence file of {nframes} frames: {t_open * 1e3:.1f} ms (target <= 1000 ms), frames loaded: {loads}"
+    )
     print(f"  ratio (target / measured)               : {1.0 / t_open:8.1f}x")
 
 

@@ -63,17 +63,23 @@ def main() -> None:
         grid = flowseq.Grid((0, 0, 0), (1, 1, 1), (n, n, n))
         rng = np.random.default_rng(0)
         flowseq.write_field(
-            flowseq.make_field(grid, {"U_fluid": rng.random(grid.shape + (3,)), "rho_fluid": 1 + rng.random(grid.shape)}),
+            flowseq.make_field(
+                grid, {"U_fluid": rng.random(grid.shape + (3,)), "rho_fluid": 1 + rng.random(grid.shape)}
+            ),
             path,
         )
 
         def run(part):
-            out = subprocess.run([sys.executable, "-c", _CHILD, str(path), part], capture_output=True, text=True, check=True)
+            out = subprocess.run(
+                [sys.executable, "-c", _CHILD, str(path), part], capture_output=True, text=True, check=True
+            )
             nbytes, rss, sizes = out.stdout.strip().split(" ", 2)
             return int(nbytes), int(rss), sizes
 
         full_bytes, full_rss, full_sizes = run("all")
-        print(f"single process: field {full_bytes / 2**20:.1f} MiB {full_sizes}, peak RSS increase {full_rss / 2**20:.1f} MiB")
+        print(
+            f"single process: field {full_bytes / 2**20:.1f} MiB {full_sizes}, peak RSS increase {full_rss / 2**20:.1f} MiB"
+        )
         for k in range(2):
             b, rss, sizes = run(f"{k}/2")
             print(

@@ -79,7 +79,9 @@ def vortex_velocity(points, t: float, params: dict | None = None) -> np.ndarray:
 def _grid(spec):
     from flowseq import Block, Grid
 
-    return Grid.from_region(Block(spec["lo"][0], spec["hi"][0], spec["lo"][1], spec["hi"][1], spec["lo"][2], spec["hi"][2]), spec["binsize"])
+    return Grid.from_region(
+        Block(spec["lo"][0], spec["hi"][0], spec["lo"][1], spec["hi"][1], spec["lo"][2], spec["hi"][2]), spec["binsize"]
+    )
 
 
 def _field(grid, t, params=None):
@@ -87,7 +89,9 @@ def _field(grid, t, params=None):
 
     pts = grid.center_points()
     u = vortex_velocity(pts, t, params).reshape(grid.shape + (3,))
-    return make_field(grid, {"U_fluid": u}, units={"U_fluid": "m s-1"}, attrs={"title": "flowseq sample: moving vortices"})
+    return make_field(
+        grid, {"U_fluid": u}, units={"U_fluid": "m s-1"}, attrs={"title": "flowseq sample: moving vortices"}
+    )
 
 
 def _write_nc(ds, path: Path, force: bool) -> None:

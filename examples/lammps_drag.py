@@ -327,13 +327,11 @@ def run(
     except OSError as exc:
         raise RuntimeError(
             f"cannot load LAMMPS' shared library ({exc}); the lammps wheel needs the MPI library "
-            "libmpi.so.12: pip install mpich (or \"lammps[mpi]\"), or put your MPI's lib folder on LD_LIBRARY_PATH"
+            'libmpi.so.12: pip install mpich (or "lammps[mpi]"), or put your MPI\'s lib folder on LD_LIBRARY_PATH'
         ) from exc
     try:
         reduced_g = gravity * (1.0 - fluid_density / particle_density)
-        lmp.commands_string(
-            lammps_script(box=box, radii=radii, gravity=reduced_g, dt=dt)
-        )
+        lmp.commands_string(lammps_script(box=box, radii=radii, gravity=reduced_g, dt=dt))
         if drag is None:
             # one rank alone holds the whole field; several hold a window of their sub-domain each
             window = rank_window(lmp, radii) if comm is not None and comm.Get_size() > 1 else None

@@ -294,12 +294,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--viscosity", type=float, required=True, help="kinematic fluid viscosity")
     parser.add_argument("--density", type=float, required=True, help="fluid density")
     parser.add_argument(
-        "--outside", choices=("error", "zero"), default="error",
+        "--outside",
+        choices=("error", "zero"),
+        default="error",
         help="a particle in the region beyond its rank's window + halo: an error (default) or zero force",
     )
     parser.add_argument("--periodic", action="store_true", help="a sequence is periodic in time")
     parser.add_argument(
-        "--region", type=float, nargs=6, metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
+        "--region",
+        type=float,
+        nargs=6,
+        metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
         help="block where particles get drag (default the whole grid)",
     )
     parser.add_argument("--halo", type=int, default=1, help="cells read around each slab (default 1)")
@@ -317,9 +322,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         positions, velocities, radii = read_particles(args.particles)
         model = flowseq.SchillerNaumann(fluid_viscosity=args.viscosity, fluid_density=args.density)
         forces, info = distributed_drag(
-            args.field, positions, velocities, radii, model,
-            region=flowseq.Block(*args.region) if args.region else None, halo=args.halo, time=args.time, comm=comm,
-            outside=args.outside, periodic=args.periodic,
+            args.field,
+            positions,
+            velocities,
+            radii,
+            model,
+            region=flowseq.Block(*args.region) if args.region else None,
+            halo=args.halo,
+            time=args.time,
+            comm=comm,
+            outside=args.outside,
+            periodic=args.periodic,
         )
         infos = comm.gather(info, root=0)
         if comm.Get_rank() == 0:

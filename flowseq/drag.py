@@ -148,7 +148,9 @@ class DragLaw:
         bad = np.isnan(r) | (r < 0)
         if np.any(bad):
             j = int(np.flatnonzero(bad)[0])
-            raise FlowseqError(f"{type(self).__name__}.cd: Reynolds numbers must be >= 0, got {float(r[j])!r} at index {j}")
+            raise FlowseqError(
+                f"{type(self).__name__}.cd: Reynolds numbers must be >= 0, got {float(r[j])!r} at index {j}"
+            )
         return r
 
     def _params_repr(self) -> str:

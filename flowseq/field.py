@@ -59,7 +59,9 @@ def group_columns(names: Sequence[str]) -> list[tuple[str, list[int]]]:
         if n.endswith("_x") and i + 2 < len(names):
             base = n[:-2]
             if names[i + 1] == base + "_y" and names[i + 2] == base + "_z":
-                out.append((VELOCITY if (n, names[i + 1], names[i + 2]) == _VELOCITY_COLUMNS else base, [i, i + 1, i + 2]))
+                out.append(
+                    (VELOCITY if (n, names[i + 1], names[i + 2]) == _VELOCITY_COLUMNS else base, [i, i + 1, i + 2])
+                )
                 i += 3
                 continue
         out.append((n, [i]))

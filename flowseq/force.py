@@ -71,7 +71,6 @@ Outside = Literal["error", "zero"]
 __all__ = ["DragForce"]
 
 
-
 # ==========================================================================
 # particle errors
 
@@ -98,7 +97,9 @@ def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
 
 _NO_MRF = np.zeros((0, MRF_ROW))
 _NO_FLUID = np.zeros((1, 3))  # the kernel's fluid output when none is asked for
-_NO_RHO = {np.dtype(t): np.zeros(1, dtype=t) for t in (np.float32, np.float64)}  # the density slot without a density field
+_NO_RHO = {
+    np.dtype(t): np.zeros(1, dtype=t) for t in (np.float32, np.float64)
+}  # the density slot without a density field
 
 
 class DragForce:
@@ -174,8 +175,13 @@ class DragForce:
     ) -> None:
         self._args = (field, model)
         self._options = dict(
-            region=region, attenuate=attenuate, interpolate_run=interpolate_run, check_mesh=check_mesh,
-            use_density_field=use_density_field, mrf=mrf, outside=outside,
+            region=region,
+            attenuate=attenuate,
+            interpolate_run=interpolate_run,
+            check_mesh=check_mesh,
+            use_density_field=use_density_field,
+            mrf=mrf,
+            outside=outside,
         )
         self.source = as_source(field)
         grid: Grid = self.source.grid
@@ -198,7 +204,9 @@ class DragForce:
         self.use_density_field = bool(use_density_field)
         variables = set(self.source.variables)
         if VELOCITY not in variables:
-            raise FieldError(f"the field has no {VELOCITY!r} (fluid velocity); it has {', '.join(sorted(variables)) or 'nothing'}")
+            raise FieldError(
+                f"the field has no {VELOCITY!r} (fluid velocity); it has {', '.join(sorted(variables)) or 'nothing'}"
+            )
         if self.use_density_field and DENSITY not in variables:
             raise FieldError(
                 f"use_density_field=True needs a {DENSITY!r} variable in the field; read it with "
@@ -445,7 +453,9 @@ def _check_status(status, n: int) -> np.ndarray:
     if status is None:
         return np.empty(n, dtype=STATUS_DTYPE)
     if not isinstance(status, np.ndarray) or status.dtype != STATUS_DTYPE or status.shape != (n,):
-        got = f"{status.dtype} array of shape {status.shape}" if isinstance(status, np.ndarray) else type(status).__name__
+        got = (
+            f"{status.dtype} array of shape {status.shape}" if isinstance(status, np.ndarray) else type(status).__name__
+        )
         raise FlowseqError(f"status must be an int8 array of shape ({n},), got {got}")
     if not status.flags.c_contiguous or not status.flags.writeable:
         raise FlowseqError("status must be a C-contiguous, writeable array (e.g. np.empty(N, dtype=np.int8))")

@@ -287,7 +287,8 @@ class Grid:
         root = self.root
         h = root.spacing
         return tuple(
-            root.lo[a] + (np.arange(off, off + n) + 0.5) * h[a] for a, (off, n) in enumerate(zip(self.offset, self.shape))
+            root.lo[a] + (np.arange(off, off + n) + 0.5) * h[a]
+            for a, (off, n) in enumerate(zip(self.offset, self.shape))
         )
 
     def center_points(self) -> np.ndarray:
@@ -366,7 +367,9 @@ class Grid:
         if self.shape != other.shape:
             return False
         ext = np.maximum(np.abs(self.hi - self.lo), 1e-300)
-        return bool(np.all(np.abs(self.lo - other.lo) <= rtol * ext) and np.all(np.abs(self.hi - other.hi) <= rtol * ext))
+        return bool(
+            np.all(np.abs(self.lo - other.lo) <= rtol * ext) and np.all(np.abs(self.hi - other.hi) <= rtol * ext)
+        )
 
     def __repr__(self) -> str:
         if self.parent is not None:
@@ -382,7 +385,11 @@ class Grid:
         return (
             f"{self.shape[0]} x {self.shape[1]} x {self.shape[2]} cells ({self.ncells}), "
             f"lo ({_fmt_vec(self.lo)}), hi ({_fmt_vec(self.hi)}), spacing ({_fmt_vec(h)})"
-            + (f", a window at cell offset {self.offset} of {self.parent.shape} cells" if self.parent is not None else "")
+            + (
+                f", a window at cell offset {self.offset} of {self.parent.shape} cells"
+                if self.parent is not None
+                else ""
+            )
         )
 
 

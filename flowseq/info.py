@@ -31,9 +31,7 @@ def _variable_lines(ds: xr.Dataset) -> list[str]:
         kind = "vector" if var.dims and var.dims[-1] == "component" else "scalar"
         if kind == "vector":
             mag = np.sqrt(np.sum(vals * vals, axis=-1))
-            rng = ", ".join(
-                f"{c} [{vals[..., k].min():.6g}, {vals[..., k].max():.6g}]" for k, c in enumerate("xyz")
-            )
+            rng = ", ".join(f"{c} [{vals[..., k].min():.6g}, {vals[..., k].max():.6g}]" for k, c in enumerate("xyz"))
             rng += f", |{name}| [{mag.min():.6g}, {mag.max():.6g}]"
         else:
             rng = f"[{vals.min():.6g}, {vals.max():.6g}]"

@@ -92,8 +92,7 @@ class MRF:
         if not isinstance(region, (Cylinder, Cone)):
             style = type(region).__name__.lower()
             raise RegionError(
-                f"an MRF region must be a Cylinder or Cone (its axis is the rotation axis), "
-                f"got a {style}: {region!r}"
+                f"an MRF region must be a Cylinder or Cone (its axis is the rotation axis), got a {style}: {region!r}"
             )
         try:
             omega = float(angular_velocity)

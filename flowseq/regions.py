@@ -85,7 +85,9 @@ class Block(Region):
     kernel_code = BLOCK
 
     def __init__(self, xlo: float, xhi: float, ylo: float, yhi: float, zlo: float, zhi: float):
-        vals = [_finite(n, v) for n, v in zip(("xlo", "xhi", "ylo", "yhi", "zlo", "zhi"), (xlo, xhi, ylo, yhi, zlo, zhi))]
+        vals = [
+            _finite(n, v) for n, v in zip(("xlo", "xhi", "ylo", "yhi", "zlo", "zhi"), (xlo, xhi, ylo, yhi, zlo, zhi))
+        ]
         self.lo = np.array(vals[0::2])
         self.hi = np.array(vals[1::2])
         for k, ax in enumerate(AXES):
@@ -218,9 +220,7 @@ class Cone(_AxialRegion):
         self.radlo = _finite("radlo", radlo)
         self.radhi = _finite("radhi", radhi)
         if self.radlo < 0 or self.radhi < 0 or max(self.radlo, self.radhi) <= 0:
-            raise RegionError(
-                f"Cone: radlo and radhi must be >= 0 and not both 0, got {self.radlo:g}, {self.radhi:g}"
-            )
+            raise RegionError(f"Cone: radlo and radhi must be >= 0 and not both 0, got {self.radlo:g}, {self.radhi:g}")
 
     def _radius_at(self, s):
         f = (s - self.lo) / (self.hi - self.lo)
@@ -236,8 +236,7 @@ class Cone(_AxialRegion):
 
     def __repr__(self) -> str:
         return (
-            f"Cone({self.axis!r}, {self.c1!r}, {self.c2!r}, {self.radlo!r}, {self.radhi!r}, "
-            f"{self.lo!r}, {self.hi!r})"
+            f"Cone({self.axis!r}, {self.c1!r}, {self.c2!r}, {self.radlo!r}, {self.radhi!r}, {self.lo!r}, {self.hi!r})"
         )
 
 

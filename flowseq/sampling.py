@@ -113,7 +113,9 @@ class Sampler:
         if single:
             pts = pts[None, :]
         if pts.ndim != 2 or pts.shape[1] != 3 or pts.dtype.kind not in "fiu":
-            raise ParticleInputError(f"points must be an array of numbers with shape (N, 3), got {pts.dtype} {pts.shape}")
+            raise ParticleInputError(
+                f"points must be an array of numbers with shape (N, 3), got {pts.dtype} {pts.shape}"
+            )
         if pts.dtype not in (np.float32, np.float64):
             pts = pts.astype(np.float64)
         pts = np.ascontiguousarray(pts)

@@ -91,8 +91,13 @@ def _tokens(text: str, path, line: int) -> list[str]:
     return body.split()
 
 
-def parse_sequence(text: str, path: str | os.PathLike = "<sequence>", *, base: str | os.PathLike | None = None,
-                   check_files: bool = True) -> SequenceIndex:
+def parse_sequence(
+    text: str,
+    path: str | os.PathLike = "<sequence>",
+    *,
+    base: str | os.PathLike | None = None,
+    check_files: bool = True,
+) -> SequenceIndex:
     """Parse the text of a sequence file.
 
     Parameters
@@ -134,13 +139,15 @@ def parse_sequence(text: str, path: str | os.PathLike = "<sequence>", *, base: s
             continue
         if [t.lower() for t in toks[:3]] == ["x", "y", "z"]:
             raise _error(
-                path, lineno,
+                path,
+                lineno,
                 "this is the header of a field file ('x y z ...'), not a sequence file; read a single field "
                 "with flowseq.read_field, or list frame files as '<time> <U-file>' lines",
             )
         if len(toks) not in (2, 3):
             raise _error(
-                path, lineno,
+                path,
+                lineno,
                 f"expected {LINE_FORM}, got {len(toks)} token(s): {' '.join(toks)!r}",
             )
         t = _number(toks[0], "time", path, lineno)
@@ -154,7 +161,8 @@ def parse_sequence(text: str, path: str | os.PathLike = "<sequence>", *, base: s
         entry = SequenceEntry(t, files[0], files[1] if len(files) > 1 else None, lineno)
         if prev is not None and not t > prev.time:
             raise _error(
-                path, lineno,
+                path,
+                lineno,
                 f"time {toks[0]} is not greater than the time {prev.time!r} on line {prev.line}; "
                 "times must be strictly increasing",
             )
@@ -173,7 +181,9 @@ def read_sequence_file(path: str | os.PathLike, *, check_files: bool = True) -> 
     except FileNotFoundError:
         raise SequenceError(f"{path}: no such sequence file") from None
     except UnicodeDecodeError:
-        raise SequenceError(f"{path}: not a text file; a sequence file lists '<time> <U-file> [<rho-file>]' lines") from None
+        raise SequenceError(
+            f"{path}: not a text file; a sequence file lists '<time> <U-file> [<rho-file>]' lines"
+        ) from None
     return parse_sequence(text, path, check_files=check_files)
 
 

@@ -104,7 +104,9 @@ def check_values(arrays: Mapping[str, np.ndarray], where: str, *, error: type[Ex
                 )
         if name == DENSITY and arr.size and float(arr.min()) < 0:
             cell = tuple(int(v) for v in np.unravel_index(int(np.argmin(arr)), arr.shape)[:3])
-            raise error(f"{where}: {DENSITY!r} is negative ({float(arr.min()):g}) in cell {cell}; a density must be >= 0")
+            raise error(
+                f"{where}: {DENSITY!r} is negative ({float(arr.min()):g}) in cell {cell}; a density must be >= 0"
+            )
 
 
 class SteadySource:

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FlowseqError, SequenceError, TimeRangeError, as_number, check_option
 from .kernels.blend import blend_flat
@@ -256,7 +257,7 @@ class TimeAxis:
 
     def __init__(
         self,
-        times,
+        times: ArrayLike,
         period: float | None = None,
         *,
         extrapolation: Extrapolation = "error",
@@ -329,7 +330,7 @@ class TimeAxis:
         return time, frame
 
     # -- the wrap and the range ------------------------------------------
-    def locate(self, t) -> float:
+    def locate(self, t: float) -> float:
         """The time actually used for ``t``: wrapped (periodic), checked or held (not).
 
         Raises
@@ -338,9 +339,7 @@ class TimeAxis:
             Non-periodic, ``extrapolation="error"``, ``t`` outside the frames.
         """
         if t is None:
-            raise SequenceError(
-                "a transient sequence needs a time: pass time=<simulation time> (got time=None)"
-            )
+            raise SequenceError("a transient sequence needs a time: pass time=<simulation time> (got time=None)")
         try:
             t = float(t)
         except (TypeError, ValueError):
@@ -383,7 +382,7 @@ class TimeAxis:
         return k, (tw - ta) / (tb - ta)
 
     # -- blend terms -------------------------------------------------------
-    def terms(self, t, method: TimeInterpolation | None = None) -> list[tuple[int, float]]:
+    def terms(self, t: float, method: TimeInterpolation | None = None) -> list[tuple[int, float]]:
         """``[(frame, weight), ...]`` whose weighted sum of frames is the field at ``t``.
 
         One term (weight exactly 1.0) at a frame time; otherwise 2 (linear) or
@@ -402,9 +401,7 @@ class TimeAxis:
             return _merge([(fa, wa), (fb, wb)])
         prev = self.node(k - 1)
         nxt = self.node(k + 2)
-        wm, wa, wb, wp = cubic_weights(
-            tw, (None if prev is None else prev[0], ta, tb, None if nxt is None else nxt[0])
-        )
+        wm, wa, wb, wp = cubic_weights(tw, (None if prev is None else prev[0], ta, tb, None if nxt is None else nxt[0]))
         out = []
         if prev is not None:
             out.append((prev[1], wm))
@@ -413,7 +410,7 @@ class TimeAxis:
             out.append((nxt[1], wp))
         return _merge([(f, w) for f, w in out if w != 0.0])
 
-    def neighbours(self, t, method: TimeInterpolation | None = None) -> tuple[int, int]:
+    def neighbours(self, t: float, method: TimeInterpolation | None = None) -> tuple[int, int]:
         """Nodes ``(first, last)`` of the unrolled sequence used at ``t`` (for prefetching)."""
         method = self.method if method is None else method
         k, s = self.interval(self.locate(t))
@@ -480,6 +477,6 @@ def blend_arrays(terms: Sequence[tuple[float, np.ndarray]]) -> np.ndarray:
     return out.reshape(shape)
 
 
-def as_time(time) -> float | None:
+def as_time(time: object) -> float | None:
     """``time`` as a finite float (``None`` stays ``None``); a :class:`FlowseqError` otherwise."""
     return None if time is None else as_number("time", time)

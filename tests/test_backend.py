@@ -50,7 +50,18 @@ def test_engine_is_registered():
     assert "flowseq" in engines and isinstance(engines["flowseq"], FlowseqBackendEntrypoint)
     ep = FlowseqBackendEntrypoint()
     assert "NetCDF" in ep.description
-    for key in ("filename_or_obj", "drop_variables", "region", "binsize", "grid", "interpolate", "columns", "rho_file", "window", "halo"):
+    for key in (
+        "filename_or_obj",
+        "drop_variables",
+        "region",
+        "binsize",
+        "grid",
+        "interpolate",
+        "columns",
+        "rho_file",
+        "window",
+        "halo",
+    ):
         assert key in ep.open_dataset_parameters
 
 
@@ -62,7 +73,11 @@ def test_binary_files_open_lazily_and_identically(binary_file, seq_field):
 
 def test_binary_window_and_drop_variables(binary_file, seq_field):
     with xr.open_dataset(
-        binary_file, engine="flowseq", window=((0.15, 0.05, 0.0), (0.25, 0.15, 0.05)), halo=0, drop_variables="rho_fluid"
+        binary_file,
+        engine="flowseq",
+        window=((0.15, 0.05, 0.0), (0.25, 0.15, 0.05)),
+        halo=0,
+        drop_variables="rho_fluid",
     ) as ds:
         assert list(ds.data_vars) == ["U_fluid"]
         # x cells 1, 2; y cells 0, 1; z cell 0
@@ -107,7 +122,14 @@ def test_text_file_through_the_engine(tmp_path):
     np.testing.assert_array_equal(u[..., 2], 0.5)
     # the same through read_field, and with the region given as six numbers
     xr.testing.assert_identical(ds, flowseq.read_field(path, region=Block(0, 0.4, 0, 0.3, 0, 0.2), binsize=0.1))
-    ds6 = xr.open_dataset(path, engine="flowseq", region=(0, 0.4, 0, 0.3, 0, 0.2), binsize=0.1, window=((0, 0, 0), (0.1, 0.1, 0.1)), halo=0)
+    ds6 = xr.open_dataset(
+        path,
+        engine="flowseq",
+        region=(0, 0.4, 0, 0.3, 0, 0.2),
+        binsize=0.1,
+        window=((0, 0, 0), (0.1, 0.1, 0.1)),
+        halo=0,
+    )
     np.testing.assert_array_equal(ds6["U_fluid"].values, u[:1, :1, :1])
 
 
@@ -161,7 +183,9 @@ def test_sequence_hook_without_sequence_support(tmp_path, monkeypatch):
     monkeypatch.setattr(seqmod, "open_sequence", not_yet)
     path = tmp_path / "flow.seq"
     path.write_text("0.0 U_0.txt\n1.0 U_1.txt\n")
-    with pytest.raises(FlowseqError, match=r"flow\.seq is a sequence index, but reading sequences is not available yet"):
+    with pytest.raises(
+        FlowseqError, match=r"flow\.seq is a sequence index, but reading sequences is not available yet"
+    ):
         xr.open_dataset(path, engine="flowseq")
 
 
@@ -177,7 +201,9 @@ def test_sequence_hook_hands_over_to_open_sequence(tmp_path, monkeypatch, seq_fi
     monkeypatch.setattr(seqmod, "open_sequence", fake_open_sequence)
     path = tmp_path / "frames.txt"
     path.write_text("0.0 U_0.txt\n1.0 U_1.txt\n")
-    ds = xr.open_dataset(path, engine="flowseq", periodic=True, region=Block(0, 1, 0, 1, 0, 1), binsize=0.5, drop_variables=["rho_fluid"])
+    ds = xr.open_dataset(
+        path, engine="flowseq", periodic=True, region=Block(0, 1, 0, 1, 0, 1), binsize=0.5, drop_variables=["rho_fluid"]
+    )
     assert seen["path"] == path
     kw = seen["keywords"]
     assert kw["periodic"] is True and kw["binsize"] == 0.5 and kw["extrapolation"] == "error"

@@ -17,7 +17,9 @@ REGION = ["-1", "1", "-1", "1", "0", "1"]
 def text_field(tmp_path, rng):
     """A 4 x 4 x 2 text field on Block(-1, 1, -1, 1, 0, 1) with bin size 0.5."""
     grid = flowseq.Grid.from_region(flowseq.Block(-1, 1, -1, 1, 0, 1), 0.5)
-    ds = flowseq.make_field(grid, {"U_fluid": rng.normal(size=grid.shape + (3,)), "rho_fluid": 1 + rng.random(grid.shape)})
+    ds = flowseq.make_field(
+        grid, {"U_fluid": rng.normal(size=grid.shape + (3,)), "rho_fluid": 1 + rng.random(grid.shape)}
+    )
     path = tmp_path / "U.txt"
     flowseq.write_field(ds, path)
     return path, ds
@@ -76,7 +78,26 @@ def test_convert_errors(text_field, tmp_path, capsys):
     _one_error_line(capsys, "exists; pass --force")
     assert out.read_text() == "keep me"
     # a region that does not hold the points: the reader's error, one line
-    assert main(["convert", str(path), str(tmp_path / "p.nc"), "--region", "0", "1", "0", "1", "0", "1", "--binsize", "0.5", "-q"]) == 2
+    assert (
+        main(
+            [
+                "convert",
+                str(path),
+                str(tmp_path / "p.nc"),
+                "--region",
+                "0",
+                "1",
+                "0",
+                "1",
+                "0",
+                "1",
+                "--binsize",
+                "0.5",
+                "-q",
+            ]
+        )
+        == 2
+    )
     _one_error_line(capsys, "U.txt:")
     assert not (tmp_path / "p.nc").exists()
     assert main(["convert", str(path), str(tmp_path / "q.nc"), "--region", *REGION]) == 2
@@ -198,10 +219,23 @@ def test_info_on_a_sequence_of_text_frames_infers_the_grid(tmp_path, capsys):
 def test_drag_on_a_sequence_needs_a_time(sequence_file, tmp_path, capsys):
     particles = tmp_path / "p.csv"
     particles.write_text("x,y,z,vx,vy,vz,radius\n0.5,0.5,0.5,0,0,0,0.001\n")
-    common = [str(sequence_file), str(particles), "--fluid_viscosity", "0", "--fluid_density", "1000", "--model", "const_Cd", "--Cd", "0.5"]
+    common = [
+        str(sequence_file),
+        str(particles),
+        "--fluid_viscosity",
+        "0",
+        "--fluid_density",
+        "1000",
+        "--model",
+        "const_Cd",
+        "--Cd",
+        "0.5",
+    ]
     assert main(["drag", *common[:2], "-o", str(tmp_path / "f.csv"), *common[2:]]) == 2
     _one_error_line(capsys, "give the time(s) with --time")
-    assert main(["drag", *common[:2], "-o", str(tmp_path / "f.csv"), *common[2:], "--time", "0.5", "--time", "1.5"]) == 0
+    assert (
+        main(["drag", *common[:2], "-o", str(tmp_path / "f.csv"), *common[2:], "--time", "0.5", "--time", "1.5"]) == 0
+    )
     for k, ux in enumerate([1.5, 2.5]):  # blended linearly between frames
         got = np.genfromtxt(tmp_path / f"f_{k:04d}.csv", delimiter=",", names=True)
         assert float(got["fx"]) == pytest.approx(0.5 * 1000 * 0.5 * math.pi * 1e-6 * ux * ux, rel=1e-12)
@@ -254,7 +288,9 @@ def test_python_dash_m_flowseq(tmp_path):
     out = tmp_path / "c.txt"
     proc = subprocess.run(
         [sys.executable, "-m", "flowseq", "coords", "--region", *REGION, "--binsize", "1", "-o", str(out)],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert len(out.read_text().splitlines()) == 5

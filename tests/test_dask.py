@@ -129,7 +129,9 @@ def test_compute_dask_float32_and_dataarray(client, steady_drag):
     pos32 = pos.astype(np.float32)
     ref = steady_drag.compute(pos32, vel.astype(np.float32), rad.astype(np.float32))
     p = xr.DataArray(da.from_array(pos32, chunks=(128, 3)), dims=("particle", "xyz"))
-    forces = compute_dask(steady_drag, p, da.from_array(vel.astype(np.float32), chunks=(128, 3)), rad.astype(np.float32))
+    forces = compute_dask(
+        steady_drag, p, da.from_array(vel.astype(np.float32), chunks=(128, 3)), rad.astype(np.float32)
+    )
     assert np.array_equal(forces.compute(), ref)
 
 
@@ -157,7 +159,9 @@ def test_workers_unpickle_the_drag_once(client, seq_path):
         pos, vel, rad = _particles(400, seed=2)
         p = da.from_array(pos, chunks=(100, 3))
         for t in (0.1, 0.2, 0.3):
-            assert np.array_equal(compute_dask(drag, p, vel, rad, time=t).compute(), drag.compute(pos, vel, rad, time=t))
+            assert np.array_equal(
+                compute_dask(drag, p, vel, rad, time=t).compute(), drag.compute(pos, vel, rad, time=t)
+            )
         token = shipment_of(drag).token
         built = client.run(lambda: __import__("flowseq.distributed.shipping").distributed.shipping.HELD.built[token])
         assert sum(built.values()) >= 1 and all(n <= 1 for n in built.values()), built
@@ -321,7 +325,10 @@ def test_shipped_drag_refuses_a_changed_file(tmp_path, grid):
 
 
 def test_shipping_errors(tmp_path, grid, seq_path):
-    with pytest.raises(FlowseqError, match="drag must be a flowseq.DragForce or a zero-argument callable returning a DragForce, got str"):
+    with pytest.raises(
+        FlowseqError,
+        match="drag must be a flowseq.DragForce or a zero-argument callable returning a DragForce, got str",
+    ):
         shipment_of("drag")
     pos, vel, rad = _particles(10)
     with pytest.raises(FlowseqError, match="compute_dask needs a flowseq.DragForce, got str"):
@@ -367,8 +374,15 @@ def test_track_dask_sequence_dask_inputs(client, seq_drag):
     rho = np.linspace(1500.0, 3000.0, 30)
     kw = dict(TRACK, t_start=1.19, t_end=1.27, on_exit="stop")  # across the closing segment of the period
     ref = track(seq_drag, pos, vel, rad, rho, **kw)
-    got = track_dask(seq_drag, da.from_array(pos, chunks=((11, 19), (3,))), vel, da.from_array(rad, chunks=5), rho,
-                     client=client, **kw)
+    got = track_dask(
+        seq_drag,
+        da.from_array(pos, chunks=((11, 19), (3,))),
+        vel,
+        da.from_array(rad, chunks=5),
+        rho,
+        client=client,
+        **kw,
+    )
     xr.testing.assert_identical(got, ref)
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from flowseq import ConstantCd, Dallavalle, DragLaw, FlowseqError, HaiderLevenspiel, SchillerNaumann, Stokes
-from flowseq.kernels import laws as K
 from flowseq.drag import law_from_options
+from flowseq.kernels import laws as K
 
 RE = np.array([1e-3, 0.1, 1.0, 10.0, 100.0, 500.0, 1000.0, 1e4, 1e5])
 
@@ -190,7 +190,10 @@ def test_every_law_accepts_the_keywords():
 
 
 def test_repr_and_equality():
-    assert repr(HaiderLevenspiel(1e-3, 2.0, 0.5)) == "HaiderLevenspiel(fluid_viscosity=0.001, fluid_density=2.0, sphericity=0.5)"
+    assert (
+        repr(HaiderLevenspiel(1e-3, 2.0, 0.5))
+        == "HaiderLevenspiel(fluid_viscosity=0.001, fluid_density=2.0, sphericity=0.5)"
+    )
     assert ConstantCd(0.5, 1e-3, 1.0) == ConstantCd(0.5, 1e-3, 1.0)
     assert ConstantCd(0.5, 1e-3, 1.0) != ConstantCd(0.6, 1e-3, 1.0)
 
@@ -201,14 +204,30 @@ def test_repr_and_equality():
 @pytest.mark.parametrize(
     "make, match",
     [
-        pytest.param(lambda: SchillerNaumann(-1e-3, 1000.0), r"SchillerNaumann: fluid_viscosity must be a finite number >= 0, got -0\.001", id="neg-visc"),
-        pytest.param(lambda: Stokes(1e-3, -5.0), r"Stokes: fluid_density must be a finite number >= 0, got -5\.0", id="neg-rho"),
-        pytest.param(lambda: Dallavalle(float("nan"), 1.0), r"Dallavalle: fluid_viscosity must be a finite number >= 0, got nan", id="nan-visc"),
+        pytest.param(
+            lambda: SchillerNaumann(-1e-3, 1000.0),
+            r"SchillerNaumann: fluid_viscosity must be a finite number >= 0, got -0\.001",
+            id="neg-visc",
+        ),
+        pytest.param(
+            lambda: Stokes(1e-3, -5.0), r"Stokes: fluid_density must be a finite number >= 0, got -5\.0", id="neg-rho"
+        ),
+        pytest.param(
+            lambda: Dallavalle(float("nan"), 1.0),
+            r"Dallavalle: fluid_viscosity must be a finite number >= 0, got nan",
+            id="nan-visc",
+        ),
         pytest.param(lambda: ConstantCd(-0.1), r"ConstantCd: cd must be a finite number >= 0, got -0\.1", id="neg-cd"),
-        pytest.param(lambda: SchillerNaumann("water", 1.0), r"fluid_viscosity must be a number, got 'water'", id="not-number"),
+        pytest.param(
+            lambda: SchillerNaumann("water", 1.0), r"fluid_viscosity must be a number, got 'water'", id="not-number"
+        ),
         pytest.param(lambda: HaiderLevenspiel(sphericity=1.5), r"sphericity must be in \(0, 1\], got 1\.5", id="phi>1"),
         pytest.param(lambda: HaiderLevenspiel(sphericity=0.0), r"sphericity must be in \(0, 1\], got 0\.0", id="phi=0"),
-        pytest.param(lambda: SchillerNaumann().cd([1.0, -2.0]), r"Reynolds numbers must be >= 0, got -2\.0 at index 1", id="neg-re"),
+        pytest.param(
+            lambda: SchillerNaumann().cd([1.0, -2.0]),
+            r"Reynolds numbers must be >= 0, got -2\.0 at index 1",
+            id="neg-re",
+        ),
     ],
 )
 def test_errors(make, match):
@@ -245,11 +264,21 @@ def test_law_from_options_values():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        pytest.param(dict(name="Newton"), r"unknown drag law 'Newton'; choose one of Schiller_Naumann, const_Cd, stokes, dallavalle, haider_levenspiel", id="unknown"),
+        pytest.param(
+            dict(name="Newton"),
+            r"unknown drag law 'Newton'; choose one of Schiller_Naumann, const_Cd, stokes, dallavalle, haider_levenspiel",
+            id="unknown",
+        ),
         pytest.param(dict(name="const_Cd"), r"drag law 'const_Cd' needs a drag coefficient: give cd", id="no-cd"),
         pytest.param(dict(name="Schiller_Naumann", cd=0.4), r"cd=0\.4 only applies to const_Cd", id="cd-for-sn"),
-        pytest.param(dict(name="stokes", sphericity=0.5), r"sphericity only applies to haider_levenspiel", id="phi-for-stokes"),
-        pytest.param(dict(name="stokes", fluid_viscosity=-1.0), r"Stokes: fluid_viscosity must be a finite number >= 0, got -1\.0", id="neg"),
+        pytest.param(
+            dict(name="stokes", sphericity=0.5), r"sphericity only applies to haider_levenspiel", id="phi-for-stokes"
+        ),
+        pytest.param(
+            dict(name="stokes", fluid_viscosity=-1.0),
+            r"Stokes: fluid_viscosity must be a finite number >= 0, got -1\.0",
+            id="neg",
+        ),
     ],
 )
 def test_law_from_options_errors(kwargs, match):
@@ -287,7 +316,9 @@ def test_registry_names_and_classes():
     assert all(law_parameters(n) == {} for n in ("Schiller_Naumann", "Stokes", "Dallavalle"))
 
 
-@pytest.mark.parametrize("spelling", [str, str.lower, str.upper, lambda n: n.replace("_", "-")], ids=["as-is", "lower", "upper", "dash"])
+@pytest.mark.parametrize(
+    "spelling", [str, str.lower, str.upper, lambda n: n.replace("_", "-")], ids=["as-is", "lower", "upper", "dash"]
+)
 def test_law_from_options_takes_every_registry_name(spelling):
     from flowseq.drag import DRAG_LAWS
 

@@ -27,10 +27,10 @@ from flowseq import (
     make_field,
     sample,
 )
-from flowseq.kernels import _jit as K
 from flowseq.errors import FieldError, MeshCheckError, OutputExistsError, ParticleInputError, RegionError
-from flowseq.source import SteadySource
 from flowseq.io.particles import read_particles, write_forces
+from flowseq.kernels import _jit as K
+from flowseq.source import SteadySource
 
 NU = 2e-4
 RHO = 1000.0
@@ -161,12 +161,16 @@ def test_kernel_matches_reference_parallel_path(rng, grid, random_field, box, in
     law = SchillerNaumann(NU, 0.0 if use_rho else RHO)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FlowseqWarning)
-        drag = DragForce(random_field, law, region=box, interpolate_run=interp, use_density_field=use_rho, attenuate=0.8)
+        drag = DragForce(
+            random_field, law, region=box, interpolate_run=interp, use_density_field=use_rho, attenuate=0.8
+        )
     got = drag.compute(pos, vel, rad)
     ref = ref_force(grid, random_field, law, box, pos, vel, rad, attenuate=0.8, interp=interp, use_rho=use_rho)
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
     # the serial path gives the same numbers
-    got_serial = np.vstack([drag.compute(pos[i : i + 1000], vel[i : i + 1000], rad[i : i + 1000]) for i in range(0, n, 1000)])
+    got_serial = np.vstack(
+        [drag.compute(pos[i : i + 1000], vel[i : i + 1000], rad[i : i + 1000]) for i in range(0, n, 1000)]
+    )
     np.testing.assert_array_equal(got_serial, got)
 
 
@@ -277,11 +281,15 @@ EPS = 1e-6
 REGION_CASES = [
     pytest.param(Block(-0.5, 0.5, -0.4, 0.4, 0.2, 1.8), [0.5 - EPS, 0.0, 1.0], [0.5 + EPS, 0.0, 1.0], id="block-x"),
     pytest.param(Block(-0.5, 0.5, -0.4, 0.4, 0.2, 1.8), [0.0, 0.0, 0.2], [0.0, 0.0, 0.2 - EPS], id="block-face"),
-    pytest.param(Cylinder("z", 0.1, -0.2, 0.5, 0.3, 1.7), [0.6 - EPS, -0.2, 1.0], [0.6 + EPS, -0.2, 1.0], id="cyl-side"),
+    pytest.param(
+        Cylinder("z", 0.1, -0.2, 0.5, 0.3, 1.7), [0.6 - EPS, -0.2, 1.0], [0.6 + EPS, -0.2, 1.0], id="cyl-side"
+    ),
     pytest.param(Cylinder("z", 0.1, -0.2, 0.5, 0.3, 1.7), [0.1, -0.2, 1.7], [0.1, -0.2, 1.7 + EPS], id="cyl-cap"),
     # box corner region of a cylinder: inside the bounding box, outside the shape
     pytest.param(Cylinder("x", 0.0, 1.0, 0.5, -0.8, 0.8), [0.0, 0.3, 1.3], [0.0, 0.45, 1.45], id="cyl-x-corner"),
-    pytest.param(Cylinder("y", 0.2, 1.0, 0.7, -0.5, 0.5), [0.2 + 0.7 - EPS, 0.0, 1.0], [0.2, 0.0, 1.0 + 0.7 + EPS], id="cyl-y"),
+    pytest.param(
+        Cylinder("y", 0.2, 1.0, 0.7, -0.5, 0.5), [0.2 + 0.7 - EPS, 0.0, 1.0], [0.2, 0.0, 1.0 + 0.7 + EPS], id="cyl-y"
+    ),
     # cone along z: radius 0.2 at z=0.5, 0.8 at z=1.5 -> 0.5 at z=1.0
     pytest.param(Cone("z", 0.0, 0.0, 0.2, 0.8, 0.5, 1.5), [0.5 - EPS, 0.0, 1.0], [0.5 + EPS, 0.0, 1.0], id="cone-mid"),
     pytest.param(Cone("z", 0.0, 0.0, 0.2, 0.8, 0.5, 1.5), [0.0, 0.2 - EPS, 0.5], [0.0, 0.3, 0.6], id="cone-narrow-end"),
@@ -314,7 +322,9 @@ def test_surface_points_are_inside(uniform_field):
     cyl = Cylinder("z", 0.1, -0.2, 0.5, 0.3, 1.7)
     ang = np.linspace(0, 2 * np.pi, 64)
     pos = np.column_stack([0.1 + 0.5 * np.cos(ang), -0.2 + 0.5 * np.sin(ang), np.full(64, 1.0)])
-    f = DragForce(uniform_field, SchillerNaumann(NU, RHO), region=cyl).compute(pos, np.zeros_like(pos), np.full(64, 0.01))
+    f = DragForce(uniform_field, SchillerNaumann(NU, RHO), region=cyl).compute(
+        pos, np.zeros_like(pos), np.full(64, 0.01)
+    )
     np.testing.assert_array_equal(f[:, 0] > 0, cyl.contains(pos))
     assert cyl.contains(pos).all()
 
@@ -324,7 +334,9 @@ def test_surface_points_are_inside(uniform_field):
 
 def test_check_mesh(uniform_field, box, grid):
     hmin = grid.spacing.min()  # 0.25 along x
-    drag = DragForce(uniform_field, SchillerNaumann(NU, RHO), region=Block(-0.5, 0.5, -0.5, 0.5, 0.5, 1.5), check_mesh=True)
+    drag = DragForce(
+        uniform_field, SchillerNaumann(NU, RHO), region=Block(-0.5, 0.5, -0.5, 0.5, 0.5, 1.5), check_mesh=True
+    )
     pos = np.array([[0.0, 0.0, 1.0], [0.9, 0.9, 0.1], [0.1, 0.1, 1.1]])
     rad = np.array([0.1, 0.2, 0.13])  # particle 1 is too large but outside the region
     drag.compute(pos[:2], np.zeros((2, 3)), rad[:2])
@@ -345,9 +357,13 @@ def test_out_in_place(rng, random_field, box):
     res = drag.compute(pos, vel, rad, out=out)
     assert res is out
     np.testing.assert_array_equal(out, drag.compute(pos, vel, rad))
-    with pytest.raises(FlowseqError, match=r"out must be a float64 array of shape \(40, 3\), got float32 array of shape \(40, 3\)"):
+    with pytest.raises(
+        FlowseqError, match=r"out must be a float64 array of shape \(40, 3\), got float32 array of shape \(40, 3\)"
+    ):
         drag.compute(pos, vel, rad, out=np.empty((40, 3), np.float32))
-    with pytest.raises(FlowseqError, match=r"out must be a float64 array of shape \(40, 3\), got float64 array of shape \(39, 3\)"):
+    with pytest.raises(
+        FlowseqError, match=r"out must be a float64 array of shape \(40, 3\), got float64 array of shape \(39, 3\)"
+    ):
         drag.compute(pos, vel, rad, out=np.empty((39, 3)))
     with pytest.raises(FlowseqError, match=r"out must be a C-contiguous, writeable array"):
         drag.compute(pos, vel, rad, out=np.empty((3, 40)).T)
@@ -362,7 +378,9 @@ def test_float32_inputs_and_storage(rng, grid, random_field, box):
     # float32 particles = float64 particles holding the same (rounded) values
     f = drag.compute(p32, v32, r32)
     assert f.dtype == np.float64
-    np.testing.assert_array_equal(f, drag.compute(p32.astype(np.float64), v32.astype(np.float64), r32.astype(np.float64)))
+    np.testing.assert_array_equal(
+        f, drag.compute(p32.astype(np.float64), v32.astype(np.float64), r32.astype(np.float64))
+    )
     # mixed dtypes and lists work too
     np.testing.assert_array_equal(drag.compute(p32, vel, rad.tolist()), drag.compute(p32.astype(np.float64), vel, rad))
     # float32 storage: kept as stored, computed in float64
@@ -372,14 +390,16 @@ def test_float32_inputs_and_storage(rng, grid, random_field, box):
     ref = ref_force(grid, f32, law, box, pos, vel, rad, use_rho=True)
     np.testing.assert_allclose(drag32.compute(pos, vel, rad), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
     ref = ref_force(grid, f32, law, box, p32, v32, r32)
-    np.testing.assert_allclose(DragForce(f32, law, region=box).compute(p32, v32, r32), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_allclose(
+        DragForce(f32, law, region=box).compute(p32, v32, r32), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max()
+    )
 
 
 def test_steady_source_keeps_one_contiguous_array(random_field):
     src = SteadySource(random_field.astype(np.float32))
     u = src.array("U_fluid")
     assert u.dtype == np.float32 and u.flags.c_contiguous and u.shape == (8, 6, 5, 3)
-    (w, arrays), = src.frames_at(None, ["U_fluid"])
+    ((w, arrays),) = src.frames_at(None, ["U_fluid"])
     assert w == 1.0 and arrays["U_fluid"] is u
 
 
@@ -390,7 +410,9 @@ def test_time_ignored_for_steady(rng, random_field, box):
 
 
 def test_empty_particle_set(random_field, box):
-    f = DragForce(random_field, SchillerNaumann(NU, RHO), region=box).compute(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+    f = DragForce(random_field, SchillerNaumann(NU, RHO), region=box).compute(
+        np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    )
     assert f.shape == (0, 3) and f.dtype == np.float64
 
 
@@ -497,12 +519,19 @@ def test_mrf_kernel_plumbing(rng, grid, random_field, box, velocity, n):
 
 def test_mrf_errors(random_field, box):
     with pytest.raises(RegionError, match=r"an MRF region must be a Cylinder or Cone"):
-        DragForce(random_field, SchillerNaumann(NU, RHO), region=box, mrf=SimpleNamespace(region=box, angular_velocity=1.0))
+        DragForce(
+            random_field, SchillerNaumann(NU, RHO), region=box, mrf=SimpleNamespace(region=box, angular_velocity=1.0)
+        )
     with pytest.raises(FlowseqError, match=r"mrf must be a flowseq.MRF or a list of them, got str"):
         DragForce(random_field, SchillerNaumann(NU, RHO), region=box, mrf="fan")
     big = Cylinder("z", 0.0, 0.0, 1.5, 0.0, 1.0)
-    with pytest.warns(FlowseqWarning, match=r"part of the MRF region Cylinder\('z', 0\.0, 0\.0, 1\.5, 0\.0, 1\.0\) lies outside the field's grid"):
-        DragForce(random_field, SchillerNaumann(NU, RHO), region=box, mrf=SimpleNamespace(region=big, angular_velocity=1.0))
+    with pytest.warns(
+        FlowseqWarning,
+        match=r"part of the MRF region Cylinder\('z', 0\.0, 0\.0, 1\.5, 0\.0, 1\.0\) lies outside the field's grid",
+    ):
+        DragForce(
+            random_field, SchillerNaumann(NU, RHO), region=box, mrf=SimpleNamespace(region=big, angular_velocity=1.0)
+        )
 
 
 # -- errors ---------------------------------------------------------------------------------------
@@ -522,7 +551,9 @@ def test_particle_input_errors(rng, random_field, box):
     bad = vel.copy()
     bad[3, 1] = np.nan
     bad[4, 0] = np.inf
-    with pytest.raises(ParticleInputError, match=r"particle 3: velocities has the non-finite value nan \(2 particle\(s\) affected\)"):
+    with pytest.raises(
+        ParticleInputError, match=r"particle 3: velocities has the non-finite value nan \(2 particle\(s\) affected\)"
+    ):
         drag.compute(pos, bad, rad)
     bad_pos = pos.copy()
     bad_pos[2, 2] = -np.inf  # outside the region too: still an error
@@ -537,11 +568,20 @@ def test_particle_input_errors(rng, random_field, box):
 
 
 def test_construction_errors(grid, random_field, uniform_field, box):
-    with pytest.raises(RegionError, match=r"reaches beyond the field's grid: its bounding box is \(-1, -1, 0\) \.\. \(1, 1, 2\.5\), the grid covers \(-1, -1, 0\) \.\. \(1, 1, 2\)"):
+    with pytest.raises(
+        RegionError,
+        match=r"reaches beyond the field's grid: its bounding box is \(-1, -1, 0\) \.\. \(1, 1, 2\.5\), the grid covers \(-1, -1, 0\) \.\. \(1, 1, 2\)",
+    ):
         DragForce(random_field, SchillerNaumann(NU, RHO), region=Block(-1, 1, -1, 1, 0, 2.5))
-    with pytest.raises(RegionError, match=r"the region Sphere\(.*1\.2\) reaches beyond the field's grid: its bounding box is \(-1\.2, -1\.2, -0\.2\) \.\. \(1\.2, 1\.2, 2\.2\)"):
+    with pytest.raises(
+        RegionError,
+        match=r"the region Sphere\(.*1\.2\) reaches beyond the field's grid: its bounding box is \(-1\.2, -1\.2, -0\.2\) \.\. \(1\.2, 1\.2, 2\.2\)",
+    ):
         DragForce(random_field, SchillerNaumann(NU, RHO), region=Sphere(0, 0, 1, 1.2))
-    with pytest.raises(FieldError, match=r"use_density_field=True needs a 'rho_fluid' variable in the field; read it with read_field\(\.\.\., rho_file=\.\.\.\) \(file_rho"):
+    with pytest.raises(
+        FieldError,
+        match=r"use_density_field=True needs a 'rho_fluid' variable in the field; read it with read_field\(\.\.\., rho_file=\.\.\.\) \(file_rho",
+    ):
         DragForce(uniform_field, SchillerNaumann(NU), region=box, use_density_field=True)
     with pytest.raises(FieldError, match=r"the field has no 'U_fluid' \(fluid velocity\); it has rho_fluid"):
         DragForce(random_field[["rho_fluid"]], SchillerNaumann(NU, RHO), region=box)
@@ -552,13 +592,19 @@ def test_construction_errors(grid, random_field, uniform_field, box):
     with pytest.raises(FlowseqError, match=r"attenuate must be a finite number >= 0, got -1"):
         DragForce(random_field, SchillerNaumann(NU, RHO), region=box, attenuate=-1)
     with pytest.raises(FlowseqError, match=r"time must be a number, got 'now'"):
-        DragForce(random_field, SchillerNaumann(NU, RHO), region=box).compute([[0, 0, 1]], [[0, 0, 0]], [0.1], time="now")
-    with pytest.raises(FieldError, match=r"a field must be an xarray.Dataset \(steady\) or a FlowSequence \(transient\), got dict"):
+        DragForce(random_field, SchillerNaumann(NU, RHO), region=box).compute(
+            [[0, 0, 1]], [[0, 0, 0]], [0.1], time="now"
+        )
+    with pytest.raises(
+        FieldError, match=r"a field must be an xarray.Dataset \(steady\) or a FlowSequence \(transient\), got dict"
+    ):
         DragForce({}, SchillerNaumann(NU, RHO), region=box)
 
 
 def test_zero_density_warns(random_field, box):
-    with pytest.warns(FlowseqWarning, match=r"has fluid_density 0 and use_density_field is off: every drag force will be zero"):
+    with pytest.warns(
+        FlowseqWarning, match=r"has fluid_density 0 and use_density_field is off: every drag force will be zero"
+    ):
         drag = DragForce(random_field, SchillerNaumann(NU), region=box)
     assert np.all(drag.compute([[0, 0, 1]], [[1, 0, 0]], [0.1]) == 0.0)
 
@@ -570,7 +616,9 @@ def test_bad_source_frames(grid, random_field, box):
         drag.compute([[0, 0, 1]], [[0, 0, 0]], [0.1], time=0.0)
     wrong = make_field(Grid((-1, -1, 0), (1, 1, 2), (4, 6, 5)), {"U_fluid": np.zeros((4, 6, 5, 3))})
     drag = DragForce(FrameSource(grid, [wrong], lambda t: (1.0,)), SchillerNaumann(NU, RHO), region=box)
-    with pytest.raises(FieldError, match=r"frame 0 of the field source: 'U_fluid' has shape \(4, 6, 5, 3\), expected \(8, 6, 5, 3\)"):
+    with pytest.raises(
+        FieldError, match=r"frame 0 of the field source: 'U_fluid' has shape \(4, 6, 5, 3\), expected \(8, 6, 5, 3\)"
+    ):
         drag.compute([[0, 0, 1]], [[0, 0, 0]], [0.1], time=0.0)
 
 
@@ -597,12 +645,26 @@ def test_read_particles_comma_and_whitespace(tmp_path):
 @pytest.mark.parametrize(
     "text, match",
     [
-        pytest.param("x y z vx vy vz\n1 2 3 4 5 6\n", r"p\.txt:1: the header must name the columns x y z vx vy vz radius .*missing radius", id="header"),
+        pytest.param(
+            "x y z vx vy vz\n1 2 3 4 5 6\n",
+            r"p\.txt:1: the header must name the columns x y z vx vy vz radius .*missing radius",
+            id="header",
+        ),
         pytest.param("1 2 3 4 5 6 7\n", r"p\.txt:1: the header must name the columns", id="no-header"),
-        pytest.param("x y z vx vy vz radius\n1 2 3 4 5 6 1\n1 2 3 4 5 6\n", r"p\.txt:3: expected 7 columns \(x y z vx vy vz radius\), got 6", id="columns"),
-        pytest.param("x y z vx vy vz radius\n\n1 2 3 4 five 6 1\n", r"p\.txt:3: 'five' in column vy is not a number", id="token"),
-        pytest.param("x y z vx vy vz radius\n1 2 nan 4 5 6 1\n", r"p\.txt:2: value 'nan' in column z is not finite", id="nan"),
-        pytest.param("x y z vx vy vz radius\n1 2 3 4 5 6 1\n1 2 3 4 5 6 -1\n", r"p\.txt:3: radius -1 is negative", id="radius"),
+        pytest.param(
+            "x y z vx vy vz radius\n1 2 3 4 5 6 1\n1 2 3 4 5 6\n",
+            r"p\.txt:3: expected 7 columns \(x y z vx vy vz radius\), got 6",
+            id="columns",
+        ),
+        pytest.param(
+            "x y z vx vy vz radius\n\n1 2 3 4 five 6 1\n", r"p\.txt:3: 'five' in column vy is not a number", id="token"
+        ),
+        pytest.param(
+            "x y z vx vy vz radius\n1 2 nan 4 5 6 1\n", r"p\.txt:2: value 'nan' in column z is not finite", id="nan"
+        ),
+        pytest.param(
+            "x y z vx vy vz radius\n1 2 3 4 5 6 1\n1 2 3 4 5 6 -1\n", r"p\.txt:3: radius -1 is negative", id="radius"
+        ),
         pytest.param("", r"p\.txt: the file is empty", id="empty"),
     ],
 )
@@ -639,7 +701,9 @@ def test_write_forces_roundtrip(tmp_path, rng):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.csv", "f.nc"]  # no temporary files left
     with pytest.raises(FlowseqError, match=r"cannot write forces to .*f\.txt: the file name must end in \.csv or \.nc"):
         write_forces(tmp_path / "f.txt", pos, f)
-    with pytest.raises(FlowseqError, match=r"positions and forces must both have shape \(N, 3\), got \(20, 3\) and \(19, 3\)"):
+    with pytest.raises(
+        FlowseqError, match=r"positions and forces must both have shape \(N, 3\), got \(20, 3\) and \(19, 3\)"
+    ):
         write_forces(tmp_path / "g.csv", pos, f[:19])
 
 
@@ -665,7 +729,7 @@ def test_fluid_out_equals_fluid_velocity(n, rng):
     np.testing.assert_array_equal(forces, drag.compute(pos, vel, rad))
     np.testing.assert_array_equal(fluid, drag.fluid_velocity(pos))
     assert (fluid[~drag.region.contains(pos)] == 0).all()
-    with pytest.raises(FlowseqError, match=r"fluid_out must be a float64 array of shape \(%d, 3\)" % n):
+    with pytest.raises(FlowseqError, match=rf"fluid_out must be a float64 array of shape \({n}, 3\)"):
         drag.compute(pos, vel, rad, fluid_out=np.empty((n, 2)))
     with pytest.raises(FlowseqError, match="fluid_out and out must be different arrays"):
         drag.compute(pos, vel, rad, out=fluid, fluid_out=fluid)

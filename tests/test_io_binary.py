@@ -51,7 +51,9 @@ def seq_field(rng):
     times = np.array([0.0, 0.25, 0.5, 1.0])
     u = rng.normal(size=(4,) + GRID.shape + (3,))
     rho = rng.uniform(900, 1100, size=(4,) + GRID.shape)
-    return make_field(GRID, {"U_fluid": u, "rho_fluid": rho}, time=times, units={"U_fluid": "m/s"}, attrs={"period": 1.5})
+    return make_field(
+        GRID, {"U_fluid": u, "rho_fluid": rho}, time=times, units={"U_fluid": "m/s"}, attrs={"period": 1.5}
+    )
 
 
 def write(fmt, ds, path, **kw):
@@ -138,7 +140,9 @@ def test_float32_storage(fmt, field, tmp_path):
     assert_grid_bits(Grid.from_dataset(back), GRID)
     wide = read(fmt, path, dtype="float64")
     assert wide["rho_fluid"].dtype == np.float64
-    np.testing.assert_array_equal(wide["rho_fluid"].values, field["rho_fluid"].values.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(
+        wide["rho_fluid"].values, field["rho_fluid"].values.astype(np.float32).astype(np.float64)
+    )
     # a float32 dataset stays float32 without being asked
     again = tmp_path / f"again.{fmt}"
     write(fmt, back, again)
@@ -147,7 +151,9 @@ def test_float32_storage(fmt, field, tmp_path):
 
 def test_float32_overflow_is_refused(fmt, field, tmp_path):
     field["k"][1, 2, 0] = 1e39
-    with pytest.raises(FieldError, match=r"variable 'k' of frame 0 overflows float32 \(value 1e\+39\) at cell \(1, 2, 0\)"):
+    with pytest.raises(
+        FieldError, match=r"variable 'k' of frame 0 overflows float32 \(value 1e\+39\) at cell \(1, 2, 0\)"
+    ):
         write(fmt, field, tmp_path / f"o.{fmt}", dtype="float32")
     assert os.listdir(tmp_path) == []
 
@@ -253,7 +259,9 @@ def test_truncated_file(fmt, seq_field, tmp_path):
 def test_not_a_field(fmt, tmp_path):
     path = tmp_path / f"nofield.{fmt}"
     xr.Dataset({"a": ("t", [1.0, 2.0])}).to_netcdf(path, engine="netcdf4")
-    with pytest.raises(FieldFileError, match=r"nofield\.\w+: not a flowseq field: no x, y, z dimension\(s\) \(dimensions found: t\)"):
+    with pytest.raises(
+        FieldFileError, match=r"nofield\.\w+: not a flowseq field: no x, y, z dimension\(s\) \(dimensions found: t\)"
+    ):
         read(fmt, path)
 
 
@@ -274,7 +282,10 @@ def test_inconsistent_grid_attributes(fmt, field, tmp_path):
     bad.attrs["grid_shape"] = np.array([5, 3, 2])
     path = tmp_path / f"shape.{fmt}"
     _to_netcdf_raw(bad, path)
-    with pytest.raises(FieldFileError, match=r"inconsistent grid attributes: grid_shape says 5 cells along x but dimension x has length 4"):
+    with pytest.raises(
+        FieldFileError,
+        match=r"inconsistent grid attributes: grid_shape says 5 cells along x but dimension x has length 4",
+    ):
         read(fmt, path)
 
     shifted = field.copy()
@@ -471,7 +482,9 @@ def test_read_frame_values(fmt, seq_files, seq_field):
 def test_read_frame_errors(fmt, seq_files, field, tmp_path):
     module = FORMATS[fmt][2]
     src = module.open_frames(seq_files[fmt])
-    with pytest.raises(SequenceError, match=r"frame 4 does not exist; the file holds 4 frames \(0\.\.3, times 0\.\.1\)"):
+    with pytest.raises(
+        SequenceError, match=r"frame 4 does not exist; the file holds 4 frames \(0\.\.3, times 0\.\.1\)"
+    ):
         src.read_frame(4)
     with pytest.raises(FieldError, match=r"has no variable\(s\) 'p'; it holds U_fluid, rho_fluid"):
         src.read_frame(0, ["p"])
@@ -482,7 +495,9 @@ def test_read_frame_errors(fmt, seq_files, field, tmp_path):
     with module.open_frames(tmp_path / f"steady.{fmt}") as steady:
         assert steady.times is None and len(steady) == 1
         np.testing.assert_array_equal(steady.read_frame()["k"], field["k"].values)
-        with pytest.raises(SequenceError, match=r"frame 1 does not exist; the file holds a steady field \(frame 0 only\)"):
+        with pytest.raises(
+            SequenceError, match=r"frame 1 does not exist; the file holds a steady field \(frame 0 only\)"
+        ):
             steady.read_frame(1)
 
 
@@ -547,7 +562,9 @@ def test_lazy_dataset_reads_one_frame(fmt, seq_files, seq_field, monkeypatch):
     u = ds["U_fluid"].isel(time=1, x=slice(1, 3)).values
     np.testing.assert_array_equal(u, seq_field["U_fluid"].values[1, 1:3])
     assert calls == [("U_fluid", (1, slice(1, 3), slice(0, 3), slice(0, 2), slice(0, 3)))]
-    np.testing.assert_array_equal(ds["rho_fluid"].isel(time=slice(None, None, -2)).values, seq_field["rho_fluid"].values[::-2])
+    np.testing.assert_array_equal(
+        ds["rho_fluid"].isel(time=slice(None, None, -2)).values, seq_field["rho_fluid"].values[::-2]
+    )
     point = ds["U_fluid"][3, 2, 1, 0, 2].values  # every index an integer: a 0-d result
     assert point.shape == () and point == seq_field["U_fluid"].values[3, 2, 1, 0, 2]
     picked = ds["rho_fluid"].isel(x=[3, 0], z=1).values  # outer indexing, done by xarray on a basic read
@@ -626,16 +643,25 @@ def test_frame_writer_checks(fmt, rng, tmp_path):
         w.write(0.0, {"rho_fluid": rho})
         with pytest.raises(SequenceError, match=r"frame 0 has time 0 and frame 1 has time -1"):
             w.write(-1.0, {"rho_fluid": rho})
-        with pytest.raises(FieldError, match=r"frame 1 must hold exactly the variables rho_fluid; missing rho_fluid; unexpected U_fluid"):
+        with pytest.raises(
+            FieldError,
+            match=r"frame 1 must hold exactly the variables rho_fluid; missing rho_fluid; unexpected U_fluid",
+        ):
             w.write(1.0, {"U_fluid": rho})
-        with pytest.raises(FieldError, match=r"variable 'rho_fluid' of frame 1 has shape \(4, 3\); the grid needs \(4, 3, 2\)"):
+        with pytest.raises(
+            FieldError, match=r"variable 'rho_fluid' of frame 1 has shape \(4, 3\); the grid needs \(4, 3, 2\)"
+        ):
             w.write(1.0, {"rho_fluid": rho[:, :, 0]})
         bad = rho.copy()
         bad[3, 0, 1] = np.inf
-        with pytest.raises(FieldError, match=r"w\.\w+, frame 1: 'rho_fluid' has 1 non-finite values, the first inf in cell \(3, 0, 1\)"):
+        with pytest.raises(
+            FieldError, match=r"w\.\w+, frame 1: 'rho_fluid' has 1 non-finite values, the first inf in cell \(3, 0, 1\)"
+        ):
             w.write(1.0, {"rho_fluid": bad})
         bad[3, 0, 1] = -2.0
-        with pytest.raises(FieldError, match=r"frame 1: 'rho_fluid' is negative \(-2\) in cell \(3, 0, 1\); a density must be >= 0"):
+        with pytest.raises(
+            FieldError, match=r"frame 1: 'rho_fluid' is negative \(-2\) in cell \(3, 0, 1\); a density must be >= 0"
+        ):
             w.write(1.0, {"rho_fluid": bad})
         w.write(1.0, {"rho_fluid": rho})  # the errors above wrote nothing
     assert len(open_frames(path)) == 2

@@ -24,7 +24,9 @@ def values(grid, rng):
 def paraview_csv(path, grid, values, *, sep=":"):
     # ParaView's "Save Data" of cell centres: quoted headers, extra arrays, points last
     pts = grid.center_points()
-    lines = [f'"U{sep}0","U{sep}1","U{sep}2","p","rho","vtkValidPointMask","Points{sep}0","Points{sep}1","Points{sep}2"']
+    lines = [
+        f'"U{sep}0","U{sep}1","U{sep}2","p","rho","vtkValidPointMask","Points{sep}0","Points{sep}1","Points{sep}2"'
+    ]
     for (ux, uy, uz, rho), (x, y, z) in zip(values.tolist(), pts.tolist()):
         lines.append(f"{ux!r},{uy!r},{uz!r},0.5,{rho!r},1,{x!r},{y!r},{z!r}")
     path.write_text("\n".join(lines) + "\n")
@@ -97,10 +99,19 @@ def test_missing_column_lists_the_headers(tmp_path, grid, values):
     ):
         csv_.read_csv(
             f,
-            columns={"x": "Points:0", "y": "Points:1", "z": "Points:2", "U_x": "velocity:0", "U_y": "U:1", "U_z": "U:2"},
+            columns={
+                "x": "Points:0",
+                "y": "Points:1",
+                "z": "Points:2",
+                "U_x": "velocity:0",
+                "U_y": "U:1",
+                "U_z": "U:2",
+            },
             grid=grid,
         )
-    with pytest.raises(FieldFileError, match=r"the fluent preset finds no column for x \('x-coordinate'\).*the header has 'U:0'"):
+    with pytest.raises(
+        FieldFileError, match=r"the fluent preset finds no column for x \('x-coordinate'\).*the header has 'U:0'"
+    ):
         csv_.read_csv(f, columns="fluent", grid=grid)
 
 
@@ -109,7 +120,9 @@ def test_mapping_errors(tmp_path, grid, values):
     with pytest.raises(FlowseqError, match=r"columns must map 'z' to the coordinate columns"):
         csv_.read_csv(f, columns={"x": "Points:0", "y": "Points:1", "U_fluid": "U"}, grid=grid)
     with pytest.raises(FlowseqError, match=r"columns maps U_x, U_y but not U_z; a vector needs all three"):
-        csv_.read_csv(f, columns={"x": "Points:0", "y": "Points:1", "z": "Points:2", "U_x": "U:0", "U_y": "U:1"}, grid=grid)
+        csv_.read_csv(
+            f, columns={"x": "Points:0", "y": "Points:1", "z": "Points:2", "U_x": "U:0", "U_y": "U:1"}, grid=grid
+        )
     with pytest.raises(FlowseqError, match=r"columns maps only the coordinates"):
         csv_.read_csv(f, columns={"x": "Points:0", "y": "Points:1", "z": "Points:2"}, grid=grid)
     with pytest.raises(FlowseqError, match=r"unknown CSV preset 'openfoam'; choose one of 'paraview', 'fluent'"):
@@ -144,7 +157,7 @@ def test_bad_lines(tmp_path):
         with pytest.raises(FieldFileError, match=match):
             csv_.read_csv(f, columns=cols, grid=grid)
     # a text label in an unmapped column, spaces and one trailing comma are fine
-    f.write_text("x, y, z, T, label,\n 0.5 , 0.5, 0.5, 1, a b c,\r\n\n0.5,0.5,1.5,2,\"q\",\n")
+    f.write_text('x, y, z, T, label,\n 0.5 , 0.5, 0.5, 1, a b c,\r\n\n0.5,0.5,1.5,2,"q",\n')
     ds = csv_.read_csv(f, columns=cols, grid=grid)
     np.testing.assert_array_equal(ds["T"].values.ravel(), [1, 2])
 
@@ -152,7 +165,9 @@ def test_bad_lines(tmp_path):
 def test_semicolon_separator_and_interpolate(tmp_path):
     grid = Grid([0, 0, 0], [3, 1, 1], (3, 1, 1))
     f = tmp_path / "s.csv"
-    f.write_text('"x";"y";"z";"U_x";"U_y";"U_z"\n0.2;0.5;0.5;1;0;0\n0.8;0.5;0.5;3;0;0\n2.5;0.5;0.5;5;0;0\n9;9;9;0;0;0\n')
+    f.write_text(
+        '"x";"y";"z";"U_x";"U_y";"U_z"\n0.2;0.5;0.5;1;0;0\n0.8;0.5;0.5;3;0;0\n2.5;0.5;0.5;5;0;0\n9;9;9;0;0;0\n'
+    )
     with pytest.warns(FlowseqWarning, match=r"1 of 4 points lie outside the grid"):
         ds = csv_.read_csv(f, columns=None, grid=grid, interpolate=True, delimiter=";")
     # bin means 2 and 5, the middle bin filled with their mean

@@ -138,9 +138,15 @@ def test_header_after_blank_lines_and_empty_file(tmp_path, grid4):
         pytest.param("0.5 0.5 0.5 1 2 3e", r"f\.txt:5: '3e' is not a number \(column 6, 'U_z'\)", id="no-exponent"),
         pytest.param("0.5 0.5 0.5 nan 2 3", r"f\.txt:5: value 'nan' is not finite.*\(column 4, 'U_x'\)", id="nan"),
         pytest.param("0.5 0.5 0.5 1 -inf 3", r"f\.txt:5: value '-inf' is not finite", id="inf"),
-        pytest.param("0.5 0.5 0.5 1 2 1e400", r"f\.txt:5: value '1e400' overflows to infinity \(column 6", id="overflow"),
+        pytest.param(
+            "0.5 0.5 0.5 1 2 1e400", r"f\.txt:5: value '1e400' overflows to infinity \(column 6", id="overflow"
+        ),
         pytest.param("0.5 0.5 0.5 1 2 1_0", r"f\.txt:5: '1_0' is not a plain decimal number", id="underscore"),
-        pytest.param("0.5 0.5 0.5 1 2 1.0D+00", r"'1\.0D\+00' is not a number \(a Fortran exponent\? write '1\.0e\+00'\)", id="fortran"),
+        pytest.param(
+            "0.5 0.5 0.5 1 2 1.0D+00",
+            r"'1\.0D\+00' is not a number \(a Fortran exponent\? write '1\.0e\+00'\)",
+            id="fortran",
+        ),
     ],
 )
 def test_malformed_lines_name_file_and_physical_line(tmp_path, bad, match):
@@ -295,7 +301,8 @@ def test_interpolate_with_no_point_inside_is_an_error(tmp_path):
     grid = Grid([0, 0, 0], [1, 1, 1], (2, 2, 2))
     f = write(tmp_path / "f.txt", "x y z T\n5 5 5 1\n6 5 5 2\n")
     with pytest.raises(
-        FieldFileError, match=r"f\.txt: none of the 2 points lies inside the grid .* the points span \(5, 5, 5\) to \(6, 5, 5\)"
+        FieldFileError,
+        match=r"f\.txt: none of the 2 points lies inside the grid .* the points span \(5, 5, 5\) to \(6, 5, 5\)",
     ):
         text.read_text(f, grid=grid, interpolate=True)
 
@@ -534,7 +541,9 @@ def test_reader_error_after_many_lines_reports_its_line(tmp_path):
     f = write(tmp_path / "f.txt", "x y z T\n" + "\n".join(rows) + "\n")
     with pytest.raises(FieldFileError, match=r"f\.txt:878: 'zero' is not a number \(column 4, 'T'\)"):
         text.read_text(f, grid=grid)
-    reader = _parse.RowReader(f, offset=8, first_line=2, colmap=[0, 1, 2, 3], names="xyzT", chunk_bytes=300, batch_rows=7)
+    reader = _parse.RowReader(
+        f, offset=8, first_line=2, colmap=[0, 1, 2, 3], names="xyzT", chunk_bytes=300, batch_rows=7
+    )
     seen = 0
     with pytest.raises(FieldFileError, match=r"f\.txt:878: 'zero'"):
         for vals, _ in reader:

@@ -71,8 +71,16 @@ def test_terminal_velocity_hand_check():
 def test_particles_reach_terminal_velocity(example):
     info = {}
     v = example.run(
-        400, dt=2.5e-4, n_side=5, radii=RADII, fluid_velocity=U,
-        fluid_density=RHO_F, fluid_viscosity=NU, particle_density=RHO_P, gravity=G, info=info,
+        400,
+        dt=2.5e-4,
+        n_side=5,
+        radii=RADII,
+        fluid_velocity=U,
+        fluid_density=RHO_F,
+        fluid_viscosity=NU,
+        particle_density=RHO_P,
+        gravity=G,
+        info=info,
     )
     assert v.shape == (25, 3)
     want = expected_velocities(25)
@@ -140,7 +148,11 @@ def test_lammps_on_two_ranks(tmp_path):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.run(
         [mpiexec, "-n", "2", sys.executable, str(EXAMPLE), "--steps", "300", "--n-side", "6", "-o", str(out)],
-        capture_output=True, text=True, timeout=120, env=env, stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        stdin=subprocess.DEVNULL,
     )
     assert proc.returncode == 0, proc.stderr
     v = np.load(out)
@@ -189,7 +201,10 @@ def test_error_on_one_rank_stops_every_rank(tmp_path):
     driver.write_text(DRIVER)
     proc = subprocess.run(
         [mpiexec, "-n", "2", sys.executable, str(driver), str(EXAMPLE), str(tmp_path)],
-        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
         env=dict(os.environ, OMP_NUM_THREADS="1"),
     )
     assert proc.returncode == 0, proc.stderr

@@ -101,8 +101,8 @@ def test_two_ranks_equal_one_process_bit_for_bit(case, tmp_path):
     # each rank read its 8 x-cells plus one halo cell on the cut side, all of y and z
     lines = sorted(ln for ln in proc.stdout.splitlines() if ln.startswith("rank "))
     assert lines == [
-        "rank 0: %d particles, read (9, 8, 8) of (16, 8, 8) cells" % np.count_nonzero(pos[:, 0] < 0.5),
-        "rank 1: %d particles, read (9, 8, 8) of (16, 8, 8) cells" % np.count_nonzero(pos[:, 0] >= 0.5),
+        f"rank 0: {np.count_nonzero(pos[:, 0] < 0.5)} particles, read (9, 8, 8) of (16, 8, 8) cells",
+        f"rank 1: {np.count_nonzero(pos[:, 0] >= 0.5)} particles, read (9, 8, 8) of (16, 8, 8) cells",
     ]
 
 
@@ -136,12 +136,16 @@ def test_no_argument_demo_checks_itself(tmp_path):
     # checked against one process by the example itself, forces written under a new name here
     env = dict(os.environ, OMP_NUM_THREADS="1")
     cmd = [MPIEXEC, "-n", "2", sys.executable, str(EXAMPLE)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL
+    )
     assert proc.returncode == 0, proc.stderr
     assert "the forces equal the single-process result bit for bit" in proc.stdout
     forces = np.load(tmp_path / "mpi_drag_forces.npy")
     assert forces.shape == (2000, 3) and np.all(np.isfinite(forces)) and np.any(forces != 0.0)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL
+    )
     assert proc.returncode == 0 and (tmp_path / "mpi_drag_forces_1.npy").exists()  # never overwrites
 
 

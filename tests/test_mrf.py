@@ -15,8 +15,8 @@ import pytest
 
 import flowseq
 from flowseq import MRF, Block, Cone, Cylinder, DragForce, FlowseqError, FlowseqWarning, Grid, SchillerNaumann, Sphere
-from flowseq.kernels._jit import PARALLEL_MIN
 from flowseq.errors import RegionError
+from flowseq.kernels._jit import PARALLEL_MIN
 
 NU = 2e-4
 RHO = 1000.0
@@ -93,8 +93,11 @@ def test_solid_body_rotation_is_invariant(rng, axis, t):
     """u = W x (x - o) stored as absolute velocity is the same field at any angle."""
     c1, c2, w = 0.5, 0.5, 2.5
     o = origin_of(axis, c1, c2)
-    field = field_of(lambda x, y, z: tuple(omega_cross(axis, w, np.column_stack([x.ravel(), y.ravel(), z.ravel()]) - o)
-                                           .T.reshape((3,) + x.shape)))
+    field = field_of(
+        lambda x, y, z: tuple(
+            omega_cross(axis, w, np.column_stack([x.ravel(), y.ravel(), z.ravel()]) - o).T.reshape((3,) + x.shape)
+        )
+    )
     cyl = Cylinder(axis, c1, c2, 0.4, 0.0, 1.0)
     pts = points_in_cylinder(rng, 200, axis, c1, c2, 0.4, 0.05, 0.95)  # rotated radius <= 0.4: stays within the centres
     got = drag_with(field, MRF(cyl, w)).fluid_velocity(pts, time=t)
@@ -244,7 +247,10 @@ def test_mrf_combined_with_a_periodic_sequence(tmp_path, rng):
     has turned w t = 0.4 pi * 1.25 = pi/2 (not 0.4 pi * 0.25), so the jet is
     along +y with strength 2 - 0.25 (y - 0.5).
     """
-    frames = [lambda x, y, z: (1.0 + 0.5 * (x - 0.5), 0 * x, 0 * x), lambda x, y, z: (3.0 - 1.0 * (x - 0.5), 0 * x, 0 * x)]
+    frames = [
+        lambda x, y, z: (1.0 + 0.5 * (x - 0.5), 0 * x, 0 * x),
+        lambda x, y, z: (3.0 - 1.0 * (x - 0.5), 0 * x, 0 * x),
+    ]
     lines = ["period 1.0"]
     for k, (t, fn) in enumerate(zip([0.0, 0.5], frames)):
         flowseq.write_field(field_of(fn), tmp_path / f"f_{k}.nc")
@@ -279,8 +285,9 @@ def test_from_script_gives_the_same_result(tmp_path, rng):
     t = math.pi / 4
     u = np.column_stack([np.zeros(len(pts)), 1.0 + 2.0 * (pts[:, 1] - 0.5), 0.3 * pts[:, 2]])
     np.testing.assert_allclose(from_script.fluid_velocity(pts, time=t), u, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(from_script.compute(pts, vel, rad, time=t), direct.compute(pts, vel, rad, time=t),
-                               rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        from_script.compute(pts, vel, rad, time=t), direct.compute(pts, vel, rad, time=t), rtol=1e-12, atol=0
+    )
 
 
 # -- validation: errors and warnings ----------------------------------------------------------
@@ -292,7 +299,9 @@ def test_from_script_gives_the_same_result(tmp_path, rng):
     ids=["block", "sphere", "str"],
 )
 def test_mrf_region_must_be_cylinder_or_cone(region, style):
-    with pytest.raises(RegionError, match=rf"an MRF region must be a Cylinder or Cone \(its axis is the rotation axis\), got a {style}"):
+    with pytest.raises(
+        RegionError, match=rf"an MRF region must be a Cylinder or Cone \(its axis is the rotation axis\), got a {style}"
+    ):
         MRF(region, 1.0)
 
 
@@ -319,8 +328,11 @@ def test_overlapping_mrfs_are_an_error():
     field = field_of(lambda x, y, z: (1 + 0 * x, 0 * x, 0 * x))
     a = MRF(Cylinder("z", 0.3, 0.5, 0.2, 0, 1), 1.0)
     b = MRF(Cone("z", 0.6, 0.5, 0.05, 0.25, 0, 1), -1.0)  # reaches x = 0.45 near z = 0.7..1
-    with pytest.raises(RegionError, match=r"MRF regions 0 \(Cylinder\('z', 0\.3, .*\) and 1 \(Cone\(.*\)\) overlap, e\.g\. at "
-                                          r"\(.*\); give non-overlapping rotating regions"):
+    with pytest.raises(
+        RegionError,
+        match=r"MRF regions 0 \(Cylinder\('z', 0\.3, .*\) and 1 \(Cone\(.*\)\) overlap, e\.g\. at "
+        r"\(.*\); give non-overlapping rotating regions",
+    ):
         drag_with(field, [a, b])
 
 
@@ -329,15 +341,20 @@ def test_touching_mrfs_are_not_an_overlap():
     field = field_of(lambda x, y, z: (1 + 0 * x, 0 * x, 0 * x))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        drag_with(field, [MRF(Cylinder("z", 0.5, 0.5, 0.3, 0, 0.5), 1.0), MRF(Cylinder("z", 0.5, 0.5, 0.3, 0.5, 1), -2.0)])
+        drag_with(
+            field, [MRF(Cylinder("z", 0.5, 0.5, 0.3, 0, 0.5), 1.0), MRF(Cylinder("z", 0.5, 0.5, 0.3, 0.5, 1), -2.0)]
+        )
         drag_with(field, [MRF(Cylinder("z", 0.3, 0.5, 0.2, 0, 1), 1.0), MRF(Cylinder("z", 0.7, 0.5, 0.2, 0, 1), 1.0)])
 
 
 def test_region_beyond_the_grid_warns_once_at_construction(rng):
     field = field_of(lambda x, y, z: (1.0 + 2.0 * (x - 0.5), 0 * x, 0 * x))
     big = MRF(Cylinder("z", 0.5, 0.5, 0.6, 0, 1), 1.0)
-    with pytest.warns(FlowseqWarning, match=r"part of the MRF region Cylinder\('z', 0\.5, 0\.5, 0\.6, 0\.0, 1\.0\) lies outside "
-                                            r"the field's grid .*: particles there get no field"):
+    with pytest.warns(
+        FlowseqWarning,
+        match=r"part of the MRF region Cylinder\('z', 0\.5, 0\.5, 0\.6, 0\.0, 1\.0\) lies outside "
+        r"the field's grid .*: particles there get no field",
+    ):
         drag = drag_with(field, big)
     pts = points_in_cylinder(rng, 20, "z", 0.5, 0.5, 0.3, 0.05, 0.95)
     with warnings.catch_warnings():

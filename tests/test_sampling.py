@@ -7,8 +7,8 @@ import pytest
 
 import flowseq
 from flowseq import FlowseqError, Grid, make_field, sample
-from flowseq.kernels import _jit as K
 from flowseq.errors import FieldError, ParticleInputError
+from flowseq.kernels import _jit as K
 from flowseq.sampling import Sampler
 
 COEF = np.array(
@@ -132,7 +132,9 @@ def test_one_cell_axis_is_constant(rng):
     assert np.all(held(grid, pts)[:, 1] == 0.0)
     single = Grid((0, 0, 0), (1, 1, 1), (1, 1, 1))
     f1 = make_field(single, {"U_fluid": np.array([[[[1.0, 2.0, 3.0]]]])})
-    np.testing.assert_array_equal(sample(f1, "U_fluid", random_points(rng, single, 5)), np.tile([1.0, 2.0, 3.0], (5, 1)))
+    np.testing.assert_array_equal(
+        sample(f1, "U_fluid", random_points(rng, single, 5)), np.tile([1.0, 2.0, 3.0], (5, 1))
+    )
 
 
 def test_single_point_shapes(grid, field):
@@ -160,7 +162,9 @@ def test_float32_storage_and_points(rng, grid):
     assert got.dtype == np.float64
     np.testing.assert_allclose(got, ref_trilinear(grid, f32["U_fluid"].values, pts), rtol=1e-12)
     got32 = sample(f32, "U_fluid", pts.astype(np.float32))
-    np.testing.assert_allclose(got32, ref_trilinear(grid, f32["U_fluid"].values, pts.astype(np.float32).astype(np.float64)), rtol=1e-12)
+    np.testing.assert_allclose(
+        got32, ref_trilinear(grid, f32["U_fluid"].values, pts.astype(np.float32).astype(np.float64)), rtol=1e-12
+    )
 
 
 # -- bin-value mode ---------------------------------------------------------------
@@ -225,7 +229,9 @@ def test_dataset_variants(rng, grid, field):
     one_frame = field.expand_dims(time=[0.0])
     np.testing.assert_allclose(sample(one_frame, "U_fluid", pts), expected, rtol=1e-13)
     with pytest.raises(FieldError, match=r"time dimension with 2 frames; open it with flowseq.open_sequence"):
-        sample(flowseq.make_field(grid, {"U_fluid": np.zeros((2,) + grid.shape + (3,))}, time=[0.0, 1.0]), "U_fluid", pts)
+        sample(
+            flowseq.make_field(grid, {"U_fluid": np.zeros((2,) + grid.shape + (3,))}, time=[0.0, 1.0]), "U_fluid", pts
+        )
 
 
 # -- errors ----------------------------------------------------------------------------
@@ -247,7 +253,9 @@ def test_sampling_errors(grid, field):
         sample(field, "U_fluid", [[np.nan, 1.0, 3.0]])
     with pytest.raises(FieldError, match=r"the field has no variable 'T'; it has U_fluid, rho_fluid"):
         sample(field, "T", [[0.0, 1.0, 3.0]])
-    with pytest.raises(ParticleInputError, match=r"points must be an array of numbers with shape \(N, 3\), got float64 \(2, 2\)"):
+    with pytest.raises(
+        ParticleInputError, match=r"points must be an array of numbers with shape \(N, 3\), got float64 \(2, 2\)"
+    ):
         sample(field, "U_fluid", np.zeros((2, 2)))
     with pytest.raises(FieldError, match=r"a field must be an xarray.Dataset \(steady\) or a FlowSequence"):
         sample({"U_fluid": 1}, "U_fluid", [[0.0, 1.0, 3.0]])

@@ -76,7 +76,9 @@ def test_example_2_completed_configures_mrf():
 @pytest.mark.parametrize("line", [pytest.param(EXAMPLE_1, id="ex1"), pytest.param(EXAMPLE_2, id="ex2")])
 @pytest.mark.parametrize("regions", [pytest.param(REGIONS, id="regions"), pytest.param("", id="bare")])
 def test_examples_as_they_stand_name_all_missing_keywords(line, regions):
-    with pytest.raises(ScriptError, match=r"<script>:\d+: fix drag \(dragforce/field\): missing obligatory keywords: binsize, file;"):
+    with pytest.raises(
+        ScriptError, match=r"<script>:\d+: fix drag \(dragforce/field\): missing obligatory keywords: binsize, file;"
+    ):
         parse_script(regions + line)
 
 
@@ -104,8 +106,12 @@ def test_missing_message_lists_valid_keywords_and_quotes_line():
         pytest.param("check_mesh no", "check_mesh", False, id="check_mesh-no"),
         pytest.param("file_rho rho.txt", "file_rho", "rho.txt", id="file_rho"),
         pytest.param("file_coords c.txt", "file_coords", "c.txt", id="file_coords"),
-        pytest.param("MRF_velocity relative MRF_region rotating_region MRF_angular_velocity 2",
-                     "mrf_velocity", "relative", id="MRF_velocity-ext"),
+        pytest.param(
+            "MRF_velocity relative MRF_region rotating_region MRF_angular_velocity 2",
+            "mrf_velocity",
+            "relative",
+            id="MRF_velocity-ext",
+        ),
     ],
 )
 def test_steady_keyword_maps_to_field(tmp_path, extra, attr, expected):
@@ -142,8 +148,7 @@ def test_transient_defaults(tmp_path):
 
 def test_all_keywords_at_once(tmp_path):
     cfg = one_fix(
-        REGIONS
-        + "fix f g dragforce/field const_Cd Cd 0.47 fluid_viscosity 1e-3 fluid_density 998 region water "
+        REGIONS + "fix f g dragforce/field const_Cd Cd 0.47 fluid_viscosity 1e-3 fluid_density 998 region water "
         "binsize 0.1 0.2 0.25 check_mesh yes regular_mesh no file u.nc file_coords c.txt "
         "use_density_field yes file_rho r.txt interpolate yes interpolateRun no attenuate 0.25 "
         "MRF_region rotating_region MRF_angular_velocity -3.5\n"
@@ -163,12 +168,18 @@ def test_all_keywords_at_once(tmp_path):
 def test_keywords_in_any_order_after_the_law():
     a = steady(law="Schiller_Naumann binsize 0.5 region water fluid_density 1000 fluid_viscosity 0.0002")
     b = steady()
-    assert (a.region, a.binsize, a.fluid_density, a.fluid_viscosity) == (b.region, b.binsize, b.fluid_density, b.fluid_viscosity)
+    assert (a.region, a.binsize, a.fluid_density, a.fluid_viscosity) == (
+        b.region,
+        b.binsize,
+        b.fluid_density,
+        b.fluid_viscosity,
+    )
 
 
 def test_use_density_field_makes_fluid_density_optional():
-    cfg = steady("use_density_field yes file_rho rho.txt",
-                 law="Schiller_Naumann fluid_viscosity 0.0002 region water binsize 0.5")
+    cfg = steady(
+        "use_density_field yes file_rho rho.txt", law="Schiller_Naumann fluid_viscosity 0.0002 region water binsize 0.5"
+    )
     assert cfg.use_density_field and cfg.fluid_density == 0.0  # the page's default
 
 
@@ -193,8 +204,10 @@ def test_extension_drag_laws(law, name, attrs):
         assert getattr(cfg, k) == v
 
 
-@pytest.mark.parametrize("token, value", [("1e-3", 1e-3), ("0.0002", 2e-4), ("1000", 1000.0), (".5", 0.5),
-                                          ("5.", 5.0), ("-2.5E+02", -250.0), ("+3", 3.0)])
+@pytest.mark.parametrize(
+    "token, value",
+    [("1e-3", 1e-3), ("0.0002", 2e-4), ("1000", 1000.0), (".5", 0.5), ("5.", 5.0), ("-2.5E+02", -250.0), ("+3", 3.0)],
+)
 def test_dem_numbers(token, value):
     assert steady(f"attenuate {token}").attenuate == value
 
@@ -232,95 +245,202 @@ def test_periodic_flag_takes_yes_or_no():
 @pytest.mark.parametrize(
     "text, match",
     [
-        pytest.param("fix d all dragforce/field " + BASE + " file u.txt interpolaterun no",
-                     r"<script>:3: fix d \(dragforce/field\): unknown keyword 'interpolaterun' "
-                     r"\(did you mean 'interpolateRun'\?\); valid keywords for dragforce/field: fluid_viscosity, "
-                     r"fluid_density, Cd, region, binsize, check_mesh, regular_mesh, file, file_coords",
-                     id="unknown-keyword"),
-        pytest.param("fix d all dragforce/field/transient " + BASE + " sequence_file s.txt file u.txt",
-                     r"'file' is not allowed with dragforce/field/transient.*valid keywords for "
-                     r"dragforce/field/transient: .*sequence_file, is_periodic_in_time", id="file-in-transient"),
-        pytest.param("fix d all dragforce/field/transient " + BASE + " sequence_file s.txt file_rho r.txt",
-                     r"'file_rho' is not allowed with dragforce/field/transient", id="file_rho-in-transient"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u.txt sequence_file s.txt",
-                     r"'sequence_file' is only for dragforce/field/transient; valid keywords for dragforce/field",
-                     id="sequence_file-in-steady"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u.txt time_interpolation cubic",
-                     r"'time_interpolation' is only for dragforce/field/transient", id="time_interp-in-steady"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u.txt binsize 0.25",
-                     r"keyword 'binsize' is given twice", id="twice"),
-        pytest.param("fix d all dragforce/field " + BASE + " file",
-                     r"keyword 'file' needs a value", id="no-value"),
-        pytest.param("fix d all dragforce/field region water " + BASE + " file u.txt",
-                     r"the first argument after the style must be the drag law \(Schiller_Naumann, const_Cd; "
-                     r"flowseq extensions: Stokes, Dallavalle, Haider_Levenspiel\), got 'region'", id="law-not-first"),
-        pytest.param("fix d all dragforce/field schiller_naumann fluid_viscosity 1",
-                     r"got 'schiller_naumann' \(did you mean 'Schiller_Naumann'\?\)", id="law-case"),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u.txt interpolaterun no",
+            r"<script>:3: fix d \(dragforce/field\): unknown keyword 'interpolaterun' "
+            r"\(did you mean 'interpolateRun'\?\); valid keywords for dragforce/field: fluid_viscosity, "
+            r"fluid_density, Cd, region, binsize, check_mesh, regular_mesh, file, file_coords",
+            id="unknown-keyword",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE + " sequence_file s.txt file u.txt",
+            r"'file' is not allowed with dragforce/field/transient.*valid keywords for "
+            r"dragforce/field/transient: .*sequence_file, is_periodic_in_time",
+            id="file-in-transient",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE + " sequence_file s.txt file_rho r.txt",
+            r"'file_rho' is not allowed with dragforce/field/transient",
+            id="file_rho-in-transient",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u.txt sequence_file s.txt",
+            r"'sequence_file' is only for dragforce/field/transient; valid keywords for dragforce/field",
+            id="sequence_file-in-steady",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u.txt time_interpolation cubic",
+            r"'time_interpolation' is only for dragforce/field/transient",
+            id="time_interp-in-steady",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u.txt binsize 0.25",
+            r"keyword 'binsize' is given twice",
+            id="twice",
+        ),
+        pytest.param("fix d all dragforce/field " + BASE + " file", r"keyword 'file' needs a value", id="no-value"),
+        pytest.param(
+            "fix d all dragforce/field region water " + BASE + " file u.txt",
+            r"the first argument after the style must be the drag law \(Schiller_Naumann, const_Cd; "
+            r"flowseq extensions: Stokes, Dallavalle, Haider_Levenspiel\), got 'region'",
+            id="law-not-first",
+        ),
+        pytest.param(
+            "fix d all dragforce/field schiller_naumann fluid_viscosity 1",
+            r"got 'schiller_naumann' \(did you mean 'Schiller_Naumann'\?\)",
+            id="law-case",
+        ),
         pytest.param("fix d all dragforce/field", r"must be the drag law .* got nothing", id="no-law"),
-        pytest.param("fix d all dragforce/fields " + BASE,
-                     r"unknown fix style 'dragforce/fields' \(did you mean 'dragforce/field'\?\); flowseq reads "
-                     r"dragforce, dragforce/field, dragforce/field/transient", id="style-typo"),
+        pytest.param(
+            "fix d all dragforce/fields " + BASE,
+            r"unknown fix style 'dragforce/fields' \(did you mean 'dragforce/field'\?\); flowseq reads "
+            r"dragforce, dragforce/field, dragforce/field/transient",
+            id="style-typo",
+        ),
         pytest.param("fix dragforce/field", r"the ID or the group-ID is missing", id="short-fix"),
-        pytest.param("fix d dragforce/field " + BASE + " file u",
-                     r"the group-ID is missing: a fix line reads 'fix ID group-ID dragforce/field \.\.\.' "
-                     r"\(e\.g\. 'fix d all dragforce/field \.\.\.'\)", id="no-group"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u.txt Cd 0.4",
-                     r"keyword 'Cd' is only for the const_Cd drag law \(this fix uses Schiller_Naumann\)", id="Cd-SN"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u.txt sphericity 0.5",
-                     r"'sphericity' is only for the Haider_Levenspiel drag law", id="sphericity-SN"),
-        pytest.param("fix d all dragforce/field const_Cd fluid_viscosity 1 fluid_density 1 region water "
-                     "binsize 0.5 file u.txt", r"missing obligatory keyword: Cd;", id="const_Cd-no-Cd"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_density 1 region water binsize 0.5 file u",
-                     r"missing obligatory keyword: fluid_viscosity;", id="no-viscosity"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 region water binsize 0.5 file u",
-                     r"missing obligatory keyword: fluid_density;", id="no-density"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 binsize 0.5 file u",
-                     r"missing obligatory keyword: region;", id="no-region"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 region water binsize 0.5 "
-                     "use_density_field yes file u",
-                     r"missing obligatory keyword: file_rho \(use_density_field yes needs file_rho\)", id="no-file_rho"),
-        pytest.param("fix d all dragforce/field/transient " + BASE,
-                     r"missing obligatory keyword: sequence_file; valid keywords for dragforce/field/transient",
-                     id="no-sequence_file"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann",
-                     r"missing obligatory keywords: fluid_viscosity, fluid_density, region, binsize, file;",
-                     id="all-missing"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity -1 fluid_density 1 region water "
-                     "binsize 0.5 file u", r"fluid_viscosity must be >= 0, got -1", id="neg-viscosity"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density -1 region water "
-                     "binsize 0.5 file u", r"fluid_density must be >= 0, got -1", id="neg-density"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 region water "
-                     "binsize 0 file u", r"binsize must be positive, got 0", id="zero-binsize"),
-        pytest.param("fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 region water "
-                     "binsize 0.1 0.2 file u", r"binsize takes one number \(or three: x y z\), got two", id="binsize-2"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u MRF_region rotating_region",
-                     r"MRF_region is given without MRF_angular_velocity; the MRF needs both", id="mrf-no-omega"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u MRF_angular_velocity 3",
-                     r"MRF_angular_velocity is given without MRF_region; the MRF needs both", id="mrf-no-region"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u MRF_region water MRF_angular_velocity 3",
-                     r"MRF_region 'water' is a block; the MRF region must be a cylinder or a cone", id="mrf-block"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u MRF_velocity relative",
-                     r"MRF_velocity needs MRF_region and MRF_angular_velocity", id="mrf-velocity-alone"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u MRF_region rotating_region "
-                     "MRF_angular_velocity 3 MRF_velocity spinning",
-                     r"MRF_velocity must be one of absolute, relative, got 'spinning'", id="mrf-velocity-bad"),
-        pytest.param("fix d all dragforce/field/transient " + BASE + " sequence_file s time_interpolation quadratic",
-                     r"time_interpolation must be one of linear, cubic, got 'quadratic'", id="time-interp-bad"),
-        pytest.param("fix d all dragforce/field/transient " + BASE + " sequence_file s extrapolation clamp",
-                     r"extrapolation must be one of error, hold, got 'clamp'", id="extrapolation-bad"),
-        pytest.param("fix d all dragforce/field/transient " + BASE + " sequence_file s period 2",
-                     r"period needs is_periodic_in_time yes", id="period-not-periodic"),
-        pytest.param("fix d all dragforce/field/transient " + BASE + " sequence_file s is_periodic_in_time yes "
-                     "period -2", r"period must be positive, got -2", id="period-neg"),
-        pytest.param("fix d all dragforce/field Haider_Levenspiel sphericity 1.5 fluid_viscosity 1 fluid_density 1 "
-                     "region water binsize 0.5 file u", r"sphericity must be in \(0, 1\], got 1.5", id="sphericity-bad"),
-        pytest.param("fix d all dragforce/field " + BASE.replace("region water", "region lake") + " file u",
-                     r"region: unknown region ID 'lake'; defined regions: rotating_region, water", id="unknown-region"),
-        pytest.param("fix d all dragforce/field " + BASE.replace("region water", "region watr") + " file u",
-                     r"unknown region ID 'watr' \(did you mean 'water'\?\)", id="region-typo"),
-        pytest.param("fix d all dragforce/field " + BASE + " file u MRF_region fan MRF_angular_velocity 1",
-                     r"MRF_region: unknown region ID 'fan'; defined regions: rotating_region, water",
-                     id="unknown-mrf-region"),
+        pytest.param(
+            "fix d dragforce/field " + BASE + " file u",
+            r"the group-ID is missing: a fix line reads 'fix ID group-ID dragforce/field \.\.\.' "
+            r"\(e\.g\. 'fix d all dragforce/field \.\.\.'\)",
+            id="no-group",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u.txt Cd 0.4",
+            r"keyword 'Cd' is only for the const_Cd drag law \(this fix uses Schiller_Naumann\)",
+            id="Cd-SN",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u.txt sphericity 0.5",
+            r"'sphericity' is only for the Haider_Levenspiel drag law",
+            id="sphericity-SN",
+        ),
+        pytest.param(
+            "fix d all dragforce/field const_Cd fluid_viscosity 1 fluid_density 1 region water binsize 0.5 file u.txt",
+            r"missing obligatory keyword: Cd;",
+            id="const_Cd-no-Cd",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_density 1 region water binsize 0.5 file u",
+            r"missing obligatory keyword: fluid_viscosity;",
+            id="no-viscosity",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 region water binsize 0.5 file u",
+            r"missing obligatory keyword: fluid_density;",
+            id="no-density",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 binsize 0.5 file u",
+            r"missing obligatory keyword: region;",
+            id="no-region",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 region water binsize 0.5 "
+            "use_density_field yes file u",
+            r"missing obligatory keyword: file_rho \(use_density_field yes needs file_rho\)",
+            id="no-file_rho",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE,
+            r"missing obligatory keyword: sequence_file; valid keywords for dragforce/field/transient",
+            id="no-sequence_file",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann",
+            r"missing obligatory keywords: fluid_viscosity, fluid_density, region, binsize, file;",
+            id="all-missing",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity -1 fluid_density 1 region water "
+            "binsize 0.5 file u",
+            r"fluid_viscosity must be >= 0, got -1",
+            id="neg-viscosity",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density -1 region water "
+            "binsize 0.5 file u",
+            r"fluid_density must be >= 0, got -1",
+            id="neg-density",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 region water "
+            "binsize 0 file u",
+            r"binsize must be positive, got 0",
+            id="zero-binsize",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 region water "
+            "binsize 0.1 0.2 file u",
+            r"binsize takes one number \(or three: x y z\), got two",
+            id="binsize-2",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u MRF_region rotating_region",
+            r"MRF_region is given without MRF_angular_velocity; the MRF needs both",
+            id="mrf-no-omega",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u MRF_angular_velocity 3",
+            r"MRF_angular_velocity is given without MRF_region; the MRF needs both",
+            id="mrf-no-region",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u MRF_region water MRF_angular_velocity 3",
+            r"MRF_region 'water' is a block; the MRF region must be a cylinder or a cone",
+            id="mrf-block",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u MRF_velocity relative",
+            r"MRF_velocity needs MRF_region and MRF_angular_velocity",
+            id="mrf-velocity-alone",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u MRF_region rotating_region "
+            "MRF_angular_velocity 3 MRF_velocity spinning",
+            r"MRF_velocity must be one of absolute, relative, got 'spinning'",
+            id="mrf-velocity-bad",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE + " sequence_file s time_interpolation quadratic",
+            r"time_interpolation must be one of linear, cubic, got 'quadratic'",
+            id="time-interp-bad",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE + " sequence_file s extrapolation clamp",
+            r"extrapolation must be one of error, hold, got 'clamp'",
+            id="extrapolation-bad",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE + " sequence_file s period 2",
+            r"period needs is_periodic_in_time yes",
+            id="period-not-periodic",
+        ),
+        pytest.param(
+            "fix d all dragforce/field/transient " + BASE + " sequence_file s is_periodic_in_time yes period -2",
+            r"period must be positive, got -2",
+            id="period-neg",
+        ),
+        pytest.param(
+            "fix d all dragforce/field Haider_Levenspiel sphericity 1.5 fluid_viscosity 1 fluid_density 1 "
+            "region water binsize 0.5 file u",
+            r"sphericity must be in \(0, 1\], got 1.5",
+            id="sphericity-bad",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE.replace("region water", "region lake") + " file u",
+            r"region: unknown region ID 'lake'; defined regions: rotating_region, water",
+            id="unknown-region",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE.replace("region water", "region watr") + " file u",
+            r"unknown region ID 'watr' \(did you mean 'water'\?\)",
+            id="region-typo",
+        ),
+        pytest.param(
+            "fix d all dragforce/field " + BASE + " file u MRF_region fan MRF_angular_velocity 1",
+            r"MRF_region: unknown region ID 'fan'; defined regions: rotating_region, water",
+            id="unknown-mrf-region",
+        ),
     ],
 )
 def test_fix_errors(text, match):
@@ -329,15 +449,21 @@ def test_fix_errors(text, match):
 
 
 def test_include_is_not_followed_and_the_error_says_so():
-    with pytest.raises(ScriptError, match=r"unknown region ID 'water'; defined regions: none \(flowseq does not read "
-                                          r"'include' files \(line 1\): put the region lines in this script\)"):
+    with pytest.raises(
+        ScriptError,
+        match=r"unknown region ID 'water'; defined regions: none \(flowseq does not read "
+        r"'include' files \(line 1\): put the region lines in this script\)",
+    ):
         parse_script("include in.regions\nfix d all dragforce/field " + BASE + " file u")
 
 
 def test_region_must_be_defined_before_the_fix():
     text = "fix d all dragforce/field " + BASE + " file u\nregion water block 0 1 0 1 0 1\n"
-    with pytest.raises(ScriptError, match=r"<script>:1: .*region 'water' is defined only later, at line 2; "
-                                          r"define the region before the fix"):
+    with pytest.raises(
+        ScriptError,
+        match=r"<script>:1: .*region 'water' is defined only later, at line 2; "
+        r"define the region before the fix",
+    ):
         parse_script(text)
 
 
@@ -378,29 +504,51 @@ def test_region_styles(line, expected):
 @pytest.mark.parametrize(
     "line, match",
     [
-        pytest.param("region r block 0 1 0 1 0 1 side out",
-                     r"<script>:1: region 'r': 'side out' is not supported \(flowseq applies drag inside a region "
-                     r"only\); valid: side in, units box", id="side-out"),
-        pytest.param("region r block 0 1 0 1 0 1 units lattice",
-                     r"region 'r': 'units lattice' is not supported \(flowseq has no lattice.*valid: side in, units box",
-                     id="units-lattice"),
-        pytest.param("region r block 0 1 0 1 0 1 units meters", r"'units meters' is not supported \(unknown value\)",
-                     id="units-other"),
-        pytest.param("region r block 0 1 0 1 0 1 move 1", r"unknown region keyword 'move'; valid keywords: side \(in\), "
-                     r"units \(box\)", id="unknown-kw"),
+        pytest.param(
+            "region r block 0 1 0 1 0 1 side out",
+            r"<script>:1: region 'r': 'side out' is not supported \(flowseq applies drag inside a region "
+            r"only\); valid: side in, units box",
+            id="side-out",
+        ),
+        pytest.param(
+            "region r block 0 1 0 1 0 1 units lattice",
+            r"region 'r': 'units lattice' is not supported \(flowseq has no lattice.*valid: side in, units box",
+            id="units-lattice",
+        ),
+        pytest.param(
+            "region r block 0 1 0 1 0 1 units meters",
+            r"'units meters' is not supported \(unknown value\)",
+            id="units-other",
+        ),
+        pytest.param(
+            "region r block 0 1 0 1 0 1 move 1",
+            r"unknown region keyword 'move'; valid keywords: side \(in\), "
+            r"units \(box\)",
+            id="unknown-kw",
+        ),
         pytest.param("region r block 0 1 0 1 0 1 side", r"region keyword 'side' needs a value: in", id="no-value"),
-        pytest.param("region r block 0 1 0 1 0", r"region 'r' \(block\) needs 6 numbers: xlo xhi ylo yhi zlo zhi; got 5",
-                     id="few-args"),
-        pytest.param("region r cone z 0 0 1 0 1", r"needs 7 numbers: axis c1 c2 radlo radhi lo hi; got 6", id="cone-few"),
+        pytest.param(
+            "region r block 0 1 0 1 0",
+            r"region 'r' \(block\) needs 6 numbers: xlo xhi ylo yhi zlo zhi; got 5",
+            id="few-args",
+        ),
+        pytest.param(
+            "region r cone z 0 0 1 0 1", r"needs 7 numbers: axis c1 c2 radlo radhi lo hi; got 6", id="cone-few"
+        ),
         pytest.param("region r cylinder w 0 0 1 0 1", r"axis must be x, y or z, got 'w'", id="bad-axis"),
-        pytest.param("region r sphere 0 0 zero 1", r"region 'r' \(sphere\) z must be a number .* got 'zero'",
-                     id="bad-number"),
-        pytest.param("region r block 0 1 0 1 1 0", r"region 'r': Block: zhi \(0\) must be greater than zlo \(1\)",
-                     id="inverted"),
+        pytest.param(
+            "region r sphere 0 0 zero 1", r"region 'r' \(sphere\) z must be a number .* got 'zero'", id="bad-number"
+        ),
+        pytest.param(
+            "region r block 0 1 0 1 1 0", r"region 'r': Block: zhi \(0\) must be greater than zlo \(1\)", id="inverted"
+        ),
         pytest.param("region r sphere 0 0 0 -1", r"region 'r': Sphere: radius must be positive", id="neg-radius"),
         pytest.param("region r", r"the ID or the style is missing", id="short"),
-        pytest.param("region r block 0 1 0 1 0 1\nregion r sphere 0 0 0 1",
-                     r"<script>:2: region ID 'r' is already defined at line 1", id="duplicate"),
+        pytest.param(
+            "region r block 0 1 0 1 0 1\nregion r sphere 0 0 0 1",
+            r"<script>:2: region ID 'r' is already defined at line 1",
+            id="duplicate",
+        ),
         pytest.param("region r delete", r"region 'r' cannot be deleted: it is not defined", id="delete-unknown"),
     ],
 )
@@ -412,22 +560,34 @@ def test_region_errors(line, match):
 @pytest.mark.parametrize(
     "line, why",
     [
-        pytest.param("region w block INF INF 0 1 0 1", r"has the open bound INF for xlo; flowseq needs finite bounds",
-                     id="INF"),
+        pytest.param(
+            "region w block INF INF 0 1 0 1", r"has the open bound INF for xlo; flowseq needs finite bounds", id="INF"
+        ),
         pytest.param("region w block 0 1 0 1 EDGE 1", r"has the open bound EDGE for zlo", id="EDGE"),
         pytest.param("region w cylinder z 0 0 1 -INF 2", r"has the open bound -INF for lo", id="cyl-INF"),
-        pytest.param("region w prism 0 1 0 1 0 1 0 0 0", r"is of style 'prism', which flowseq cannot use; a "
-                     r"drag-force region must be one of block, cylinder, cone, sphere", id="prism"),
+        pytest.param(
+            "region w prism 0 1 0 1 0 1 0 0 0",
+            r"is of style 'prism', which flowseq cannot use; a "
+            r"drag-force region must be one of block, cylinder, cone, sphere",
+            id="prism",
+        ),
         pytest.param("region w mesh/tet file mesh.vtk scale 1", r"is of style 'mesh/tet'", id="mesh"),
-        pytest.param("region w sphere v_x 0 0 1", r"uses the variable v_x for x; flowseq does not expand DEM variables",
-                     id="variable"),
+        pytest.param(
+            "region w sphere v_x 0 0 1",
+            r"uses the variable v_x for x; flowseq does not expand DEM variables",
+            id="variable",
+        ),
     ],
 )
 def test_unusable_regions_error_only_when_a_fix_uses_them(line, why):
     # other commands may use such regions: the line alone is fine
     assert parse_script(line).regions["w"].region is None
-    text = line + "\nregion water block 0 1 0 1 0 1\nfix d all dragforce/field " + BASE.replace("water", "w") + " file u"
-    with pytest.raises(ScriptError, match=r"<script>:3: fix d \(dragforce/field\): region 'w': the region \(line 1\) " + why):
+    text = (
+        line + "\nregion water block 0 1 0 1 0 1\nfix d all dragforce/field " + BASE.replace("water", "w") + " file u"
+    )
+    with pytest.raises(
+        ScriptError, match=r"<script>:3: fix d \(dragforce/field\): region 'w': the region \(line 1\) " + why
+    ):
         parse_script(text)
 
 
@@ -441,7 +601,9 @@ def test_region_delete_then_redefine():
 
 def test_deleted_region_is_unknown():
     with pytest.raises(ScriptError, match=r"unknown region ID 'water'; defined regions: none"):
-        parse_script("region water block 0 1 0 1 0 1\nregion water delete\nfix d all dragforce/field " + BASE + " file u")
+        parse_script(
+            "region water block 0 1 0 1 0 1\nregion water delete\nfix d all dragforce/field " + BASE + " file u"
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -461,8 +623,11 @@ def test_continuation_and_comments():
         "    binsize 0.5 file u.txt\n"
     )
     # the '#' ended line 9 without '&': the command ends there, line 10 is a command of its own (ignored)
-    with pytest.raises(ScriptError, match=r"<script>:6: fix drag .*missing obligatory keywords: binsize, file.*"
-                                          r"\n    line 6 \(continued to line 9\): fix drag all dragforce"):
+    with pytest.raises(
+        ScriptError,
+        match=r"<script>:6: fix drag .*missing obligatory keywords: binsize, file.*"
+        r"\n    line 6 \(continued to line 9\): fix drag all dragforce",
+    ):
         parse_script(text)
     cfg = one_fix(text.replace("water#no space before the comment\n", "water &\n"))
     assert cfg.region == Block(0, 1, 0, 1, 0, 1) and cfg.binsize == 0.5 and cfg.fluid_density == 1000.0
@@ -486,17 +651,17 @@ def test_trailing_ampersand_at_end_is_an_error():
 
 
 def test_quoted_file_names(tmp_path):
-    cfg = steady('file_coords "my coords #1.txt" file_rho \'r.txt\'')
+    cfg = steady("file_coords \"my coords #1.txt\" file_rho 'r.txt'")
     assert cfg.file_coords == tmp_path.resolve() / "my coords #1.txt"
     assert cfg.file_rho == tmp_path.resolve() / "r.txt"
 
 
 def test_quotes_protect_hash_and_ampersand(tmp_path):
-    cfg = one_fix(REGIONS + 'fix d all dragforce/field ' + BASE + ' file "u&" file_coords a"#b"c.txt#comment\n')
+    cfg = one_fix(REGIONS + "fix d all dragforce/field " + BASE + ' file "u&" file_coords a"#b"c.txt#comment\n')
     assert cfg.file.name == "u&"
     assert cfg.file_coords.name == "a#bc.txt"
     # '#' right after a quoted part still starts a comment
-    cfg = one_fix(REGIONS + 'fix d all dragforce/field ' + BASE + ' file "u.txt"# file_coords c.txt\n')
+    cfg = one_fix(REGIONS + "fix d all dragforce/field " + BASE + ' file "u.txt"# file_coords c.txt\n')
     assert cfg.file.name == "u.txt" and cfg.file_coords is None
 
 
@@ -532,8 +697,12 @@ def test_unfix_and_replaced_fix():
 
 def test_several_fixes_in_order():
     fixes = parse_script(
-        REGIONS + "fix z all dragforce/field " + BASE + " file u1\nfix a all dragforce/field/transient "
-        + BASE + " sequence_file s\n"
+        REGIONS
+        + "fix z all dragforce/field "
+        + BASE
+        + " file u1\nfix a all dragforce/field/transient "
+        + BASE
+        + " sequence_file s\n"
     ).fixes
     assert list(fixes) == ["z", "a"] and fixes["a"].transient and not fixes["z"].transient
 
@@ -576,9 +745,12 @@ def test_str_rule_text_vs_path(tmp_path):
 
 
 def test_from_script_with_nothing_to_do():
-    with pytest.raises(ScriptError, match=r"<script>: no 'fix ID group-ID dragforce/field \.\.\.' or "
-                                          r"'dragforce/field/transient' line found \(the string was read as script "
-                                          r"text: no file 'missing.in' exists\)"):
+    with pytest.raises(
+        ScriptError,
+        match=r"<script>: no 'fix ID group-ID dragforce/field \.\.\.' or "
+        r"'dragforce/field/transient' line found \(the string was read as script "
+        r"text: no file 'missing.in' exists\)",
+    ):
         from_script("missing.in")
     with pytest.raises(ScriptError, match=r"<script>: no 'fix ID group-ID dragforce/field"):
         from_script("units si\nfix grav all gravity 9.81 vector 0 0 -1\n")
@@ -606,10 +778,15 @@ def test_fixconfig_is_frozen():
 # build errors that need only the grid and the io dispatch
 # ---------------------------------------------------------------------------
 def test_build_grid_error_names_line_and_keeps_type():
-    cfg = one_fix(REGIONS + "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 "
-                            "region water binsize 1e-4 file u.txt\n")
-    with pytest.raises(ScriptError, match=r"<script>:3: fix d \(dragforce/field\): binsize 0.0001 gives .* cells, more "
-                                          r"than the limit") as info:
+    cfg = one_fix(
+        REGIONS + "fix d all dragforce/field Schiller_Naumann fluid_viscosity 1 fluid_density 1 "
+        "region water binsize 1e-4 file u.txt\n"
+    )
+    with pytest.raises(
+        ScriptError,
+        match=r"<script>:3: fix d \(dragforce/field\): binsize 0.0001 gives .* cells, more "
+        r"than the limit",
+    ) as info:
         build(cfg)
     assert isinstance(info.value, GridError)
 
@@ -642,7 +819,9 @@ def _write_field(path: Path, grid: Grid, u, rho=None):
 
 def _write_rho(path: Path, grid: Grid, value: float):
     pts = grid.center_points()
-    np.savetxt(path, np.hstack([pts, np.full((len(pts), 1), value)]), header="x y z rho_fluid", comments="", fmt="%.17g")
+    np.savetxt(
+        path, np.hstack([pts, np.full((len(pts), 1), value)]), header="x y z rho_fluid", comments="", fmt="%.17g"
+    )
 
 
 def _sn_force(u_rel: np.ndarray, r: float, nu: float, rho: float) -> np.ndarray:
@@ -713,11 +892,15 @@ def test_build_keywords_change_the_force(tmp_path):
     np.testing.assert_allclose(drags["lin"].fluid_velocity(mid, time=0.0)[0], [2.0, 0, 0])
     np.testing.assert_allclose(drags["lin"].fluid_velocity(pos, time=0.0)[0], [2.2, 0, 0])
     np.testing.assert_allclose(drags["att"].fluid_velocity(pos, time=0.0)[0], [2.5, 0, 0])
-    np.testing.assert_allclose(drags["att"].compute(pos, v, r, time=0.0)[0],
-                               0.5 * _sn_force(np.array([2.5, 0, 0]), 1e-3, 0.0002, 1000.0), rtol=1e-10)
+    np.testing.assert_allclose(
+        drags["att"].compute(pos, v, r, time=0.0)[0],
+        0.5 * _sn_force(np.array([2.5, 0, 0]), 1e-3, 0.0002, 1000.0),
+        rtol=1e-10,
+    )
     # const_Cd with the density field: F = 0.5 rho Cd pi r^2 |u| u
-    np.testing.assert_allclose(drags["rho"].compute(pos, v, r, time=0.0)[0],
-                               [0.5 * 500.0 * 0.5 * math.pi * 1e-6 * 2.5 * 2.5, 0, 0], rtol=1e-10)
+    np.testing.assert_allclose(
+        drags["rho"].compute(pos, v, r, time=0.0)[0], [0.5 * 500.0 * 0.5 * math.pi * 1e-6 * 2.5 * 2.5, 0, 0], rtol=1e-10
+    )
     # the sphere region: a corner of its box is outside the sphere -> zero
     corner = np.array([[0.05, 0.05, 0.05]])
     np.testing.assert_array_equal(drags["rho"].compute(corner, v, r, time=0.0), 0.0)
@@ -757,8 +940,11 @@ def test_file_rho_without_use_density_field_warns(tmp_path):
     _write_rho(tmp_path / "rho.txt", GRID, 500.0)
     cfg = steady("file_rho rho.txt")
     try:
-        with pytest.warns(FlowseqWarning, match=r"<script>:3: fix d: file_rho is ignored because use_density_field is "
-                                                 r"no \(the constant fluid_density 1000 is used\)"):
+        with pytest.warns(
+            FlowseqWarning,
+            match=r"<script>:3: fix d: file_rho is ignored because use_density_field is "
+            r"no \(the constant fluid_density 1000 is used\)",
+        ):
             build(cfg)
     except NotImplementedError as exc:
         _placeholder_skip(exc)
@@ -781,9 +967,12 @@ def test_file_coords_without_file_writes_then_errors(tmp_path):
     cfg = one_fix(REGIONS + "fix d all dragforce/field " + BASE + " file_coords coords.txt\n")
     assert cfg.file is None and cfg.file_coords == tmp_path.resolve() / "coords.txt"
     try:
-        with pytest.raises(ScriptError, match=r"<script>:3: fix d \(dragforce/field\): missing obligatory keyword: file\. "
-                                              r"The grid's coordinates \(2 x 2 x 2 cells.*\) were written to .*coords.txt: "
-                                              r"fill in the values and give that file as 'file'"):
+        with pytest.raises(
+            ScriptError,
+            match=r"<script>:3: fix d \(dragforce/field\): missing obligatory keyword: file\. "
+            r"The grid's coordinates \(2 x 2 x 2 cells.*\) were written to .*coords.txt: "
+            r"fill in the values and give that file as 'file'",
+        ):
             from_script(REGIONS + "fix d all dragforce/field " + BASE + " file_coords coords.txt\n")
     except NotImplementedError as exc:
         _placeholder_skip(exc)
@@ -826,16 +1015,19 @@ def test_build_transient_with_density_from_the_sequence(tmp_path):
         _write_field(tmp_path / f"u{k}.txt", GRID, lambda p, u=u: np.tile([u, 0, 0], (len(p), 1)))
         _write_rho(tmp_path / f"r{k}.txt", GRID, rho)
     (tmp_path / "seq.txt").write_text("0.0 u0.txt r0.txt\n1.0 u1.txt r1.txt\n")
-    text = REGIONS + ("fix d all dragforce/field/transient const_Cd Cd 0.5 fluid_viscosity 0.0002 region water "
-                      "binsize 0.5 use_density_field yes sequence_file seq.txt\n")
+    text = REGIONS + (
+        "fix d all dragforce/field/transient const_Cd Cd 0.5 fluid_viscosity 0.0002 region water "
+        "binsize 0.5 use_density_field yes sequence_file seq.txt\n"
+    )
     try:
         drag = from_script(text)["d"]
     except NotImplementedError as exc:
         _placeholder_skip(exc)
     pos, v, r = np.array([[0.3, 0.3, 0.3]]), np.zeros((1, 3)), np.array([1e-3])
     # t = 0.5: U = 2, rho = 1000 -> F = 0.5 rho Cd pi r^2 |U| U
-    np.testing.assert_allclose(drag.compute(pos, v, r, time=0.5)[0],
-                               [0.5 * 1000.0 * 0.5 * math.pi * 1e-6 * 4.0, 0, 0], rtol=1e-10)
+    np.testing.assert_allclose(
+        drag.compute(pos, v, r, time=0.5)[0], [0.5 * 1000.0 * 0.5 * math.pi * 1e-6 * 4.0, 0, 0], rtol=1e-10
+    )
 
 
 def test_build_mrf_end_to_end(tmp_path):
@@ -858,14 +1050,40 @@ def test_build_mrf_end_to_end(tmp_path):
 def test_page_keywords_in_the_page_order():
     # the reference page's keywords, per style, as listed there (Cd only for const_Cd)
     assert PAGE_KEYWORDS[STEADY] == (
-        "fluid_viscosity", "fluid_density", "Cd", "region", "binsize", "check_mesh", "regular_mesh", "file",
-        "file_coords", "use_density_field", "file_rho", "interpolate", "interpolateRun", "attenuate", "MRF_region",
+        "fluid_viscosity",
+        "fluid_density",
+        "Cd",
+        "region",
+        "binsize",
+        "check_mesh",
+        "regular_mesh",
+        "file",
+        "file_coords",
+        "use_density_field",
+        "file_rho",
+        "interpolate",
+        "interpolateRun",
+        "attenuate",
+        "MRF_region",
         "MRF_angular_velocity",
     )
     assert PAGE_KEYWORDS[TRANSIENT] == (
-        "fluid_viscosity", "fluid_density", "Cd", "region", "binsize", "check_mesh", "regular_mesh", "file_coords",
-        "use_density_field", "interpolate", "interpolateRun", "attenuate", "MRF_region", "MRF_angular_velocity",
-        "sequence_file", "is_periodic_in_time",
+        "fluid_viscosity",
+        "fluid_density",
+        "Cd",
+        "region",
+        "binsize",
+        "check_mesh",
+        "regular_mesh",
+        "file_coords",
+        "use_density_field",
+        "interpolate",
+        "interpolateRun",
+        "attenuate",
+        "MRF_region",
+        "MRF_angular_velocity",
+        "sequence_file",
+        "is_periodic_in_time",
     )
     assert flowseq.script.EXTENSION_KEYWORDS == {
         STEADY: ("sphericity", "MRF_velocity"),
@@ -888,7 +1106,12 @@ def test_keyword_table_fills_fixconfig_with_its_defaults():
     # the page's defaults, written independently
     cfg = steady()
     assert (cfg.check_mesh, cfg.regular_mesh, cfg.use_density_field, cfg.interpolate, cfg.interpolate_run) == (
-        False, True, False, False, True)
+        False,
+        True,
+        False,
+        False,
+        True,
+    )
     assert (cfg.attenuate, cfg.sphericity, cfg.mrf_velocity) == (1.0, 1.0, "absolute")
 
 
@@ -902,8 +1125,13 @@ def test_keyword_table_targets_are_real_options():
     from flowseq.sequence import open_sequence
 
     targets = {
-        "law": law_from_options, "Grid": Grid.from_region, "write_coords": write_coords, "read_field": read_field,
-        "open_sequence": open_sequence, "MRF": MRF, "DragForce": flowseq.DragForce,
+        "law": law_from_options,
+        "Grid": Grid.from_region,
+        "write_coords": write_coords,
+        "read_field": read_field,
+        "open_sequence": open_sequence,
+        "MRF": MRF,
+        "DragForce": flowseq.DragForce,
     }
     for kw in KEYWORDS:
         assert kw.to, kw.name
@@ -930,5 +1158,7 @@ def test_every_registry_law_builds(tmp_path, law):
 
 def test_sphericity_default_reaches_the_law(tmp_path):
     _write_field(tmp_path / "u.txt", GRID, _linear_u)
-    model = build(steady(law="Haider_Levenspiel fluid_viscosity 0.0002 fluid_density 1000 region water binsize 0.5")).model
+    model = build(
+        steady(law="Haider_Levenspiel fluid_viscosity 0.0002 fluid_density 1000 region water binsize 0.5")
+    ).model
     assert model == flowseq.HaiderLevenspiel(fluid_viscosity=0.0002, fluid_density=1000.0, sphericity=1.0)

@@ -61,20 +61,46 @@ def test_absolute_paths(frames):
 @pytest.mark.parametrize(
     "text, match",
     [
-        pytest.param("0 frames/u0.nc\n0 frames/u1.nc\n", r"seq.txt:2: time 0 is not greater than the time 0.0 on line 1; times must be strictly increasing", id="equal-times"),
-        pytest.param("# c\n0.2 frames/u0.nc\n\n0.1 frames/u1.nc\n", r"seq.txt:4: time 0.1 is not greater than the time 0.2 on line 2", id="decreasing"),
-        pytest.param("0 frames/u0.nc\n1 frames/nothere.nc\n", r"seq.txt:2: frame file .*nothere.nc does not exist", id="missing-frame"),
-        pytest.param("0 frames/u0.nc frames/norho.txt\n", r"seq.txt:1: frame file .*norho.txt does not exist", id="missing-rho"),
+        pytest.param(
+            "0 frames/u0.nc\n0 frames/u1.nc\n",
+            r"seq.txt:2: time 0 is not greater than the time 0.0 on line 1; times must be strictly increasing",
+            id="equal-times",
+        ),
+        pytest.param(
+            "# c\n0.2 frames/u0.nc\n\n0.1 frames/u1.nc\n",
+            r"seq.txt:4: time 0.1 is not greater than the time 0.2 on line 2",
+            id="decreasing",
+        ),
+        pytest.param(
+            "0 frames/u0.nc\n1 frames/nothere.nc\n",
+            r"seq.txt:2: frame file .*nothere.nc does not exist",
+            id="missing-frame",
+        ),
+        pytest.param(
+            "0 frames/u0.nc frames/norho.txt\n", r"seq.txt:1: frame file .*norho.txt does not exist", id="missing-rho"
+        ),
         pytest.param("zero frames/u0.nc\n", r"seq.txt:1: time 'zero' is not a number", id="bad-time"),
         pytest.param("nan frames/u0.nc\n", r"seq.txt:1: time 'nan' is not finite", id="nan-time"),
-        pytest.param("0 frames/u0.nc frames/u1.nc extra\n", r"seq.txt:1: expected '<time> <U-file> \[<rho-file>\]' or 'period <T>', got 4 token\(s\)", id="extra-tokens"),
+        pytest.param(
+            "0 frames/u0.nc frames/u1.nc extra\n",
+            r"seq.txt:1: expected '<time> <U-file> \[<rho-file>\]' or 'period <T>', got 4 token\(s\)",
+            id="extra-tokens",
+        ),
         pytest.param("0\n", r"seq.txt:1: expected .* got 1 token", id="no-file"),
-        pytest.param("period\n0 frames/u0.nc\n", r"seq.txt:1: a period line is 'period <T>', got 0 value", id="period-no-value"),
+        pytest.param(
+            "period\n0 frames/u0.nc\n", r"seq.txt:1: a period line is 'period <T>', got 0 value", id="period-no-value"
+        ),
         pytest.param("period x\n", r"seq.txt:1: period 'x' is not a number", id="period-bad"),
         pytest.param("period -1\n", r"seq.txt:1: period -1 must be positive", id="period-negative"),
-        pytest.param("period 1\nperiod 2\n", r"seq.txt:2: a second 'period' line \(the first is line 1\)", id="period-twice"),
+        pytest.param(
+            "period 1\nperiod 2\n", r"seq.txt:2: a second 'period' line \(the first is line 1\)", id="period-twice"
+        ),
         pytest.param("# nothing\n\n", r"seq.txt: the sequence file lists no frame", id="empty"),
-        pytest.param("x y z U_x U_y U_z\n0 0 0 1 2 3\n", r"seq.txt:1: this is the header of a field file \('x y z \.\.\.'\), not a sequence file; read a single field with flowseq.read_field", id="field-file"),
+        pytest.param(
+            "x y z U_x U_y U_z\n0 0 0 1 2 3\n",
+            r"seq.txt:1: this is the header of a field file \('x y z \.\.\.'\), not a sequence file; read a single field with flowseq.read_field",
+            id="field-file",
+        ),
         pytest.param('0 "frames/u0.nc\n', r"seq.txt:1: cannot split the line .* close the quotes", id="open-quote"),
     ],
 )

@@ -49,7 +49,9 @@ def frame_ds(t, ufun=linear_u, rhofun=linear_rho, grid=GRID):
     return make_field(grid, data)
 
 
-def write_sequence(folder, times, *, fmt="nc", period=None, ufun=linear_u, rhofun=linear_rho, grid=GRID, name="seq.txt"):
+def write_sequence(
+    folder, times, *, fmt="nc", period=None, ufun=linear_u, rhofun=linear_rho, grid=GRID, name="seq.txt"
+):
     """Frame files plus a sequence file listing them; returns the sequence file's path."""
     sub = folder / "frames"
     sub.mkdir(exist_ok=True)
@@ -143,14 +145,18 @@ def test_density_in_a_separate_file(tmp_path):
 def test_netcdf_with_time_dimension_is_a_sequence(tmp_path):
     X, Y, Z = centres()
     times = [0.0, 1.0, 3.0]
-    ds = make_field(GRID, {"U_fluid": np.stack([linear_u(t, X, Y, Z) for t in times])}, time=times, attrs={"period": 4.0})
+    ds = make_field(
+        GRID, {"U_fluid": np.stack([linear_u(t, X, Y, Z) for t in times])}, time=times, attrs={"period": 4.0}
+    )
     flowseq.write_field(ds, tmp_path / "all.nc")
     with open_sequence(tmp_path / "all.nc", periodic=True) as seq:
         assert seq.period == 4.0  # from the file's period attribute
         assert seq.stats.loads == 0
         np.testing.assert_allclose(seq.at(2.0)["U_fluid"].values, expected_u(2.0), atol=1e-12)
         # virtual closing frame: at t = 3.5 frame 2 (t=3) and frame 0 blend half and half
-        np.testing.assert_allclose(seq.at(3.5 + 4 * 10)["U_fluid"].values, 0.5 * (expected_u(3.0) + expected_u(0.0)), atol=1e-9)
+        np.testing.assert_allclose(
+            seq.at(3.5 + 4 * 10)["U_fluid"].values, 0.5 * (expected_u(3.0) + expected_u(0.0)), atol=1e-9
+        )
 
 
 def test_steady_netcdf_is_not_a_sequence(tmp_path):
@@ -187,16 +193,22 @@ def test_periodic_period_line_and_explicit_period(tmp_path):
         np.testing.assert_allclose(periodic_values(seq, -1.0), 0.5 * (expected_u(2.0) + expected_u(0.0)), atol=1e-12)
     with open_sequence(p, periodic=True, period=6.0) as seq:  # the argument wins over the line
         assert seq.period == 6.0
-        np.testing.assert_allclose(periodic_values(seq, 3.0), 0.75 * expected_u(2.0) + 0.25 * expected_u(0.0), atol=1e-12)
+        np.testing.assert_allclose(
+            periodic_values(seq, 3.0), 0.75 * expected_u(2.0) + 0.25 * expected_u(0.0), atol=1e-12
+        )
     with open_sequence(p) as seq:  # not periodic: the line is only recorded
         assert seq.period is None and seq.describe()["file_period"] == 4.0
-    with pytest.raises(SequenceError, match=r"period 1.5 \(from period=\) is shorter than the 2 the frames of .*seq.txt span"):
+    with pytest.raises(
+        SequenceError, match=r"period 1.5 \(from period=\) is shorter than the 2 the frames of .*seq.txt span"
+    ):
         open_sequence(p, periodic=True, period=1.5)
 
 
 def test_check_periodic_warns_when_last_differs_from_first(tmp_path):
     p = write_sequence(tmp_path, [0.0, 1.0, 2.0], rhofun=None)  # linear in t: last != first
-    with pytest.warns(FlowseqWarning, match=r"the last frame should be the same state as the first, but U_fluid differs by"):
+    with pytest.warns(
+        FlowseqWarning, match=r"the last frame should be the same state as the first, but U_fluid differs by"
+    ):
         open_sequence(p, periodic=True, check_periodic=True).close()
     u = lambda t, x, y, z: linear_u(np.sin(np.pi * t), x, y, z)  # noqa: E731  period 2: last == first
     (tmp_path / "q").mkdir()
@@ -235,7 +247,10 @@ def test_frame_on_another_grid_is_named(tmp_path):
     flowseq.write_field(frame_ds(1.0, grid=other), tmp_path / "frames" / "u001.nc", force=True)
     with open_sequence(p, prefetch=False) as seq:
         seq.at(0.0)
-        with pytest.raises(SequenceError, match=r"seq.txt:3: frame 1 \(t=1, .*u001.nc\) is on the grid .* but the sequence is on .* \(frame 0\)"):
+        with pytest.raises(
+            SequenceError,
+            match=r"seq.txt:3: frame 1 \(t=1, .*u001.nc\) is on the grid .* but the sequence is on .* \(frame 0\)",
+        ):
             seq.at(0.5)
 
 
@@ -248,7 +263,9 @@ def test_frame_missing_a_variable_is_named(tmp_path):
 
 
 def test_option_errors(nc_seq, tmp_path):
-    with pytest.raises(FlowseqError, match=r"extrapolation='nearest' is not a valid choice; use one of 'error', 'hold'"):
+    with pytest.raises(
+        FlowseqError, match=r"extrapolation='nearest' is not a valid choice; use one of 'error', 'hold'"
+    ):
         open_sequence(nc_seq, extrapolation="nearest")
     with pytest.raises(FlowseqError, match=r"time_interpolation='quintic' is not a valid choice"):
         open_sequence(nc_seq, time_interpolation="quintic")
@@ -312,6 +329,7 @@ def test_concurrent_callers_get_correct_values(tmp_path):
     p = write_sequence(tmp_path, times)
     errors = []
     with open_sequence(p) as seq:
+
         def work(seed):
             rng = np.random.default_rng(seed)
             try:
@@ -496,7 +514,9 @@ def test_multi_time_file_errors(tmp_path):
         open_sequence(tmp_path / "two.nc", grid=other)
     # a sequence file may not list a file that is itself a sequence
     (tmp_path / "s.txt").write_text("0 two.nc\n1 two.nc\n")
-    with pytest.raises(SequenceError, match=r"s.txt:1: frame file .*two.nc holds 2 times; a frame of a sequence file is one snapshot"):
+    with pytest.raises(
+        SequenceError, match=r"s.txt:1: frame file .*two.nc holds 2 times; a frame of a sequence file is one snapshot"
+    ):
         open_sequence(tmp_path / "s.txt")
 
 
@@ -513,8 +533,9 @@ def test_dragforce_density_field_on_a_sequence(tmp_path, method, rng):
         drag = flowseq.DragForce(seq, model=law, region=flowseq.Block(0, 2, 0, 1.5, 0, 1), use_density_field=True)
         f = drag.compute(pos, vel, rad, time=t)
         blended = seq.at(t)
-    steady = flowseq.DragForce(blended.drop_vars("time"), model=law, region=flowseq.Block(0, 2, 0, 1.5, 0, 1),
-                               use_density_field=True)
+    steady = flowseq.DragForce(
+        blended.drop_vars("time"), model=law, region=flowseq.Block(0, 2, 0, 1.5, 0, 1), use_density_field=True
+    )
     np.testing.assert_allclose(f, steady.compute(pos, vel, rad), rtol=1e-10)
     u = quadratic_u(t, pos[:, 0], pos[:, 1], pos[:, 2])
     speed = np.linalg.norm(u, axis=1)
@@ -575,8 +596,11 @@ def test_grid_blend_gives_the_kernel_blend(tmp_path, method, rng):
             if blend == "grid":
                 terms = seq.frames_at(1.1, ["U_fluid", "rho_fluid"])
                 assert len(terms) == 1 and terms[0][0] == 1.0
-                np.testing.assert_allclose(terms[0][1]["U_fluid"], expected_u(1.1, quadratic_u) if method == "cubic"
-                                           else seq.at(1.1)["U_fluid"].values, atol=1e-12)
+                np.testing.assert_allclose(
+                    terms[0][1]["U_fluid"],
+                    expected_u(1.1, quadratic_u) if method == "cubic" else seq.at(1.1)["U_fluid"].values,
+                    atol=1e-12,
+                )
                 assert seq.describe()["memory_bound_bytes"] == (seq.cache_frames + 1) * GRID.ncells * 4 * 8
     for a, b in zip(res["kernel"], res["grid"]):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-300)
@@ -614,7 +638,7 @@ def test_auto_blend_follows_the_number_of_points(nc_seq):
     with open_sequence(nc_seq) as seq:  # blend="auto"
         assert len(seq.frames_at(0.25, ["U_fluid"])) == 2
         assert len(seq.frames_at(0.25, ["U_fluid"], npoints=1)) == 2
-        (w, arrays), = seq.frames_at(0.25, ["U_fluid"], npoints=GRID.ncells)
+        ((w, arrays),) = seq.frames_at(0.25, ["U_fluid"], npoints=GRID.ncells)
         assert w == 1.0
         np.testing.assert_allclose(arrays["U_fluid"], expected_u(0.25), atol=1e-12)
         assert len(seq.frames_at(0.5, ["U_fluid"], npoints=10**6)) == 1  # a frame time: the frame itself
@@ -626,7 +650,9 @@ def test_check_headers_reports_a_bad_frame_at_opening(tmp_path):
     open_sequence(p, check_headers=True).close()  # all good
     other = Grid((0.0, 0.0, 0.0), (2.0, 1.5, 1.0), (4, 3, 1))
     flowseq.write_field(frame_ds(2.0, grid=other), tmp_path / "frames" / "u002.nc", force=True)
-    with pytest.raises(SequenceError, match=r"seq.txt:4: frame 2 \(t=2, .*u002.nc\) is on the grid .* but frame 0 is on"):
+    with pytest.raises(
+        SequenceError, match=r"seq.txt:4: frame 2 \(t=2, .*u002.nc\) is on the grid .* but frame 0 is on"
+    ):
         open_sequence(p, check_headers=True)
     flowseq.write_field(frame_ds(2.0, rhofun=None), tmp_path / "frames" / "u002.nc", force=True)
     with pytest.raises(SequenceError, match=r"seq.txt:4: frame 2 \(.*u002.nc\) has no rho_fluid, which frame 0 has"):
@@ -658,8 +684,11 @@ def test_a_negative_density_frame_is_an_error(tmp_path):
     grid = Grid((0, 0, 0), (1, 1, 1), (2, 2, 2))
     rho = np.ones(grid.shape)
     rho[1, 0, 1] = -5.0
-    ds = make_field(grid, {"U_fluid": np.zeros((2,) + grid.shape + (3,)), "rho_fluid": np.stack([np.ones(grid.shape), rho])},
-                    time=[0.0, 1.0])
+    ds = make_field(
+        grid,
+        {"U_fluid": np.zeros((2,) + grid.shape + (3,)), "rho_fluid": np.stack([np.ones(grid.shape), rho])},
+        time=[0.0, 1.0],
+    )
     seq = sequence_from_dataset(ds)
     with pytest.raises(SequenceError, match=r"frame 1 \(t=1\): 'rho_fluid' is negative \(-5\) in cell \(1, 0, 1\)"):
         seq.at(0.5)
@@ -671,7 +700,9 @@ def test_a_nan_in_an_in_memory_sequence_is_an_error():
     u = np.zeros((2,) + grid.shape + (3,))
     u[0, 0, 1, 0, 2] = np.nan
     seq = sequence_from_dataset(make_field(grid, {"U_fluid": u}, time=[0.0, 1.0]))
-    with pytest.raises(SequenceError, match=r"frame 0 \(t=0\): 'U_fluid' has 1 non-finite values, the first nan in cell \(0, 1, 0\)"):
+    with pytest.raises(
+        SequenceError, match=r"frame 0 \(t=0\): 'U_fluid' has 1 non-finite values, the first nan in cell \(0, 1, 0\)"
+    ):
         seq.frame(0)
     seq.close()
 
@@ -696,7 +727,9 @@ def collect(seq, times):
     return out
 """
 
-FRESH_SEQUENCE = COLLECT + """
+FRESH_SEQUENCE = (
+    COLLECT
+    + """
 import pickle, sys
 
 with open(sys.argv[1], "rb") as f:
@@ -704,6 +737,7 @@ with open(sys.argv[1], "rb") as f:
 np.savez(sys.argv[2], **collect(seq, [float(t) for t in sys.argv[3].split(",")]))
 print(repr(seq.times.tolist()))
 """
+)
 
 FRESH_DRAG = """
 import pickle, sys
@@ -731,8 +765,9 @@ def _run_fresh(script: str, *args, cwd: Path) -> str:
     root = Path(flowseq.__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")])))
     cwd.mkdir(exist_ok=True)
-    proc = subprocess.run([sys.executable, "-c", script, *map(str, args)], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", script, *map(str, args)], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
+    )
     assert proc.returncode == 0, proc.stderr
     return proc.stdout
 
@@ -752,19 +787,32 @@ def test_pickled_sequence_is_the_same_sequence_in_a_fresh_process(tmp_path, monk
     monkeypatch.chdir(tmp_path)  # opened by a relative path; unpickled in another folder
     if kind == "sequence-file":
         write_sequence(tmp_path, TIMES, fmt="txt", period=3.0)
-        seq = open_sequence("seq.txt", grid=GRID, periodic=True, time_interpolation="cubic", cache_frames=6,
-                            prefetch=False, blend="auto")
+        seq = open_sequence(
+            "seq.txt",
+            grid=GRID,
+            periodic=True,
+            time_interpolation="cubic",
+            cache_frames=6,
+            prefetch=False,
+            blend="auto",
+        )
         times = [0.25, 1.0, 2.7, -4.1]
     else:
         flowseq.write_field(memory_sequence(TIMES).dataset.load(), tmp_path / "all.nc")
-        seq = open_sequence("all.nc", window=((0.6, 0.2, 0.1), (1.6, 1.2, 0.9)), halo=1, extrapolation="hold",
-                            blend="auto")
+        seq = open_sequence(
+            "all.nc", window=((0.6, 0.2, 0.1), (1.6, 1.2, 0.9)), halo=1, extrapolation="hold", blend="auto"
+        )
         times = [0.25, 1.5, 1.8, 9.0]
     with seq:
         (tmp_path / "seq.pkl").write_bytes(pickle.dumps(seq))
         expected = _collect(seq, times)
-    printed = _run_fresh(FRESH_SEQUENCE, tmp_path / "seq.pkl", tmp_path / "got.npz", ",".join(map(repr, times)),
-                         cwd=tmp_path / "elsewhere")
+    printed = _run_fresh(
+        FRESH_SEQUENCE,
+        tmp_path / "seq.pkl",
+        tmp_path / "got.npz",
+        ",".join(map(repr, times)),
+        cwd=tmp_path / "elsewhere",
+    )
     assert printed.strip() == repr(TIMES)
     assert expected["loads"] == 0  # nothing was loaded before collecting, on either side
     with np.load(tmp_path / "got.npz") as got:
@@ -779,8 +827,9 @@ def test_pickled_drag_over_a_sequence_gives_the_same_forces_in_a_fresh_process(t
     rad = rng.uniform(1e-4, 2e-3, 500)
     times = np.array([0.0, 0.3, 1.2, 5.9])
     with open_sequence(p, periodic=True, time_interpolation="cubic") as seq:
-        drag = flowseq.DragForce(seq, law, region=flowseq.Cylinder("z", 1.0, 0.75, 0.6, 0.1, 0.9),
-                                 use_density_field=True)
+        drag = flowseq.DragForce(
+            seq, law, region=flowseq.Cylinder("z", 1.0, 0.75, 0.6, 0.1, 0.9), use_density_field=True
+        )
         (tmp_path / "drag.pkl").write_bytes(pickle.dumps(drag))
         expected = {}
         for t in times:
@@ -788,15 +837,17 @@ def test_pickled_drag_over_a_sequence_gives_the_same_forces_in_a_fresh_process(t
             expected[f"fluid|{t!r}"] = drag.fluid_velocity(pos, time=float(t))
     assert any((f == 0).all() for f in expected[f"force|{times[1]!r}"])  # some particles outside the cylinder
     np.savez(tmp_path / "particles.npz", pos=pos, vel=vel, rad=rad, times=times)
-    _run_fresh(FRESH_DRAG, tmp_path / "drag.pkl", tmp_path / "particles.npz", tmp_path / "got.npz",
-               cwd=tmp_path / "elsewhere")
+    _run_fresh(
+        FRESH_DRAG, tmp_path / "drag.pkl", tmp_path / "particles.npz", tmp_path / "got.npz", cwd=tmp_path / "elsewhere"
+    )
     with np.load(tmp_path / "got.npz") as got:
         _assert_same(dict(got), expected)
 
 
 def test_pickled_sequence_is_opened_afresh(nc_seq):
-    with open_sequence(nc_seq, periodic=True, period=3.0, time_interpolation="cubic", cache_frames=7,
-                       prefetch=False, blend="grid") as seq:
+    with open_sequence(
+        nc_seq, periodic=True, period=3.0, time_interpolation="cubic", cache_frames=7, prefetch=False, blend="grid"
+    ) as seq:
         seq.at(0.7)
         back = pickle.loads(pickle.dumps(seq))
         try:
@@ -836,8 +887,11 @@ def test_pickled_sequence_whose_file_changed_is_refused(tmp_path):
     with open_sequence(path) as seq:
         blob = pickle.dumps(seq)
     flowseq.write_field(memory_sequence([0.0, 0.5, 1.5, 2.5]).dataset.load(), path, force=True)
-    with pytest.raises(SequenceError, match=r"all.nc: the sequence reopened after pickling differs from the one "
-                                            r"pickled: its 4 frame times differ from the 4 pickled"):
+    with pytest.raises(
+        SequenceError,
+        match=r"all.nc: the sequence reopened after pickling differs from the one "
+        r"pickled: its 4 frame times differ from the 4 pickled",
+    ):
         pickle.loads(blob)
     path.unlink()
     with pytest.raises(SequenceError, match=r"all.nc: no such sequence file") as info:

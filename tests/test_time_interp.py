@@ -9,13 +9,13 @@ import pytest
 
 from flowseq.errors import FlowseqError, SequenceError, TimeRangeError
 from flowseq.time_interp import (
+    Extrapolation,
     TimeAxis,
     check_option,
     cubic_weights,
     hermite_weights,
     resolve_period,
     wrap_time,
-    Extrapolation,
 )
 
 
@@ -80,12 +80,16 @@ def test_option_validator_lists_choices():
     assert check_option("extrapolation", "hold", Extrapolation) == "hold"
     with pytest.raises(FlowseqError, match=r"extrapolation='clamp' is not a valid choice; use one of 'error', 'hold'"):
         check_option("extrapolation", "clamp", Extrapolation)
-    with pytest.raises(FlowseqError, match=r"time_interpolation='spline' is not a valid choice; use one of 'linear', 'cubic'"):
+    with pytest.raises(
+        FlowseqError, match=r"time_interpolation='spline' is not a valid choice; use one of 'linear', 'cubic'"
+    ):
         TimeAxis([0.0, 1.0], method="spline")
 
 
 def test_axis_rejects_bad_times():
-    with pytest.raises(SequenceError, match=r"strictly increasing: frame 2 \(t=1\) does not come after frame 1 \(t=1\)"):
+    with pytest.raises(
+        SequenceError, match=r"strictly increasing: frame 2 \(t=1\) does not come after frame 1 \(t=1\)"
+    ):
         TimeAxis([0.0, 1.0, 1.0])
     with pytest.raises(SequenceError, match="at least one frame"):
         TimeAxis([])
@@ -118,7 +122,9 @@ def test_error_and_hold():
 
 
 def test_time_none_is_an_error():
-    with pytest.raises(SequenceError, match=r"a transient sequence needs a time: pass time=<simulation time> \(got time=None\)"):
+    with pytest.raises(
+        SequenceError, match=r"a transient sequence needs a time: pass time=<simulation time> \(got time=None\)"
+    ):
         TimeAxis([0.0, 1.0]).terms(None)
     with pytest.raises(TimeRangeError, match="time must be finite"):
         TimeAxis([0.0, 1.0]).terms(float("nan"))
@@ -163,8 +169,12 @@ def test_single_frame_sequences():
 UNEVEN = [0.0, 0.3, 1.0, 1.2, 2.0, 3.1]
 
 
-@pytest.mark.parametrize("times", [pytest.param([0.0, 1.0, 2.0, 3.0, 4.0, 5.0], id="even"), pytest.param(UNEVEN, id="uneven")])
-@pytest.mark.parametrize("coeffs", [pytest.param((2.0, -1.5, 0.0), id="linear"), pytest.param((1.0, 0.5, -0.7), id="quadratic")])
+@pytest.mark.parametrize(
+    "times", [pytest.param([0.0, 1.0, 2.0, 3.0, 4.0, 5.0], id="even"), pytest.param(UNEVEN, id="uneven")]
+)
+@pytest.mark.parametrize(
+    "coeffs", [pytest.param((2.0, -1.5, 0.0), id="linear"), pytest.param((1.0, 0.5, -0.7), id="quadratic")]
+)
 def test_cubic_reproduces_linear_and_quadratic_fields(times, coeffs, rng):
     a, b, c = coeffs
     f = lambda t: a + b * t + c * t * t  # noqa: E731

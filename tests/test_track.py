@@ -21,7 +21,7 @@ from scipy.optimize import brentq
 import flowseq
 from flowseq import Block, ConstantCd, DragForce, Grid, SchillerNaumann, Stokes, make_field, track
 from flowseq.errors import FlowseqError, OutputExistsError, ParticleInputError, TimeRangeError
-from flowseq.tracking import run_sample, sample_drag, sample_dir, seed_particles
+from flowseq.tracking import run_sample, sample_dir, sample_drag, seed_particles
 
 NU = 1e-6  # water [m^2/s]
 RHO_F = 1000.0  # [kg/m^3]
@@ -212,8 +212,16 @@ def test_tracer_follows_solid_body_rotation(rotation_drag):
 
     errors = []
     for n_steps in (100, 200):
-        ds = track(rotation_drag, x0, rotation_drag.fluid_velocity(x0, 0.0), 1e-6, RHO_F,
-                   t_end=period, dt=period / n_steps, gravity=(0, 0, 0))
+        ds = track(
+            rotation_drag,
+            x0,
+            rotation_drag.fluid_velocity(x0, 0.0),
+            1e-6,
+            RHO_F,
+            t_end=period,
+            dt=period / n_steps,
+            gravity=(0, 0, 0),
+        )
         t = ds["time"].values
         err = 0.0
         for i in range(2):
@@ -236,8 +244,9 @@ def test_tracer_in_an_mrf_region_turns_with_it():
     x0 = np.array([[0.4, 0.0, 0.0], [0.0, 0.9, 0.0]])
     out = track(drag, x0, drag.fluid_velocity(x0, 0.0), 1e-6, RHO_F, t_end=1.0, dt=0.005, gravity=(0, 0, 0))
     t = out["time"].values
-    np.testing.assert_allclose(np.column_stack([out[c].values[0] for c in ("x", "y", "z")]),
-                               _rotation_path(x0[0], 2.0, t), atol=1e-4)
+    np.testing.assert_allclose(
+        np.column_stack([out[c].values[0] for c in ("x", "y", "z")]), _rotation_path(x0[0], 2.0, t), atol=1e-4
+    )
     np.testing.assert_allclose(out["y"].values[1], 0.9, atol=1e-12)
 
 
@@ -269,8 +278,11 @@ def test_tracer_in_a_transient_sequence(tmp_path):
 
 def test_run_outside_a_sequence_is_refused_up_front(tmp_path):
     region = _write_rotation_sequence(tmp_path, [1.0, 3.0], [0.0, 2.0])
-    drag = DragForce(flowseq.open_sequence(tmp_path / "rot.seq"), SchillerNaumann(fluid_viscosity=NU, fluid_density=RHO_F),
-                     region=region)
+    drag = DragForce(
+        flowseq.open_sequence(tmp_path / "rot.seq"),
+        SchillerNaumann(fluid_viscosity=NU, fluid_density=RHO_F),
+        region=region,
+    )
     with pytest.raises(TimeRangeError, match=r"from t = 1 to 3 leaves the time range 0 .. 2 .*periodic=True"):
         track(drag, np.zeros((1, 3)), None, 1e-4, 2500.0, t_start=1.0, t_end=3.0, dt=0.1, output=tmp_path / "t.nc")
     assert not (tmp_path / "t.nc.part").exists()
@@ -284,8 +296,18 @@ def test_tracer_follows_the_sample_flow_across_the_period():
     def u(t, y):
         return drag.fluid_velocity(y[None, :], time=t)[0]
 
-    ds = track(drag, x0, drag.fluid_velocity(x0, t0), 1e-6, RHO_F, t_start=t0, t_end=t1, dt=0.004,
-               gravity=(0, 0, 0), output_every=25)
+    ds = track(
+        drag,
+        x0,
+        drag.fluid_velocity(x0, t0),
+        1e-6,
+        RHO_F,
+        t_start=t0,
+        t_end=t1,
+        dt=0.004,
+        gravity=(0, 0, 0),
+        output_every=25,
+    )
     t = ds["time"].values
     for i in range(2):
         sol = solve_ivp(u, (t0, t1), x0[i], t_eval=t, rtol=1e-9, atol=1e-11, max_step=0.01)
@@ -327,13 +349,23 @@ def test_progress_bar(rotation_drag, capsys):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        pytest.param({"positions": np.zeros((2, 2))}, r"positions must have shape \(N, 3\), got \(2, 2\)", id="pos-shape"),
+        pytest.param(
+            {"positions": np.zeros((2, 2))}, r"positions must have shape \(N, 3\), got \(2, 2\)", id="pos-shape"
+        ),
         pytest.param({"positions": np.zeros((0, 3))}, "positions is empty", id="no-particles"),
-        pytest.param({"positions": [[0, 0, np.nan], [0, 0, 0]]}, r"positions of particle 0 is not finite", id="pos-nan"),
+        pytest.param(
+            {"positions": [[0, 0, np.nan], [0, 0, 0]]}, r"positions of particle 0 is not finite", id="pos-nan"
+        ),
         pytest.param({"velocities": np.zeros((3, 3))}, "velocities has 3 rows but positions has 2", id="vel-rows"),
-        pytest.param({"radii": [1e-4, -1e-4]}, r"radii of particle 1 is -0.0001; a radius must be positive", id="neg-radius"),
+        pytest.param(
+            {"radii": [1e-4, -1e-4]}, r"radii of particle 1 is -0.0001; a radius must be positive", id="neg-radius"
+        ),
         pytest.param({"radii": [1e-4, 1e-4, 1e-4]}, r"radii must be a number or have shape \(2,\)", id="radius-shape"),
-        pytest.param({"particle_density": -5.0}, "particle_density of particle 0 is -5.0; a particle density must be positive", id="neg-density"),
+        pytest.param(
+            {"particle_density": -5.0},
+            "particle_density of particle 0 is -5.0; a particle density must be positive",
+            id="neg-density",
+        ),
         pytest.param({"dt": 0.0}, "dt must be positive, got 0.0", id="dt-zero"),
         pytest.param({"dt": -1.0}, "dt must be positive", id="dt-negative"),
         pytest.param({"t_end": -1.0}, r"t_end \(-1.0\) is before t_start \(0.0\)", id="t-order"),
@@ -346,8 +378,15 @@ def test_progress_bar(rotation_drag, capsys):
     ],
 )
 def test_bad_inputs(rotation_drag, kwargs, match):
-    args = {"drag": rotation_drag, "positions": np.zeros((2, 3)), "velocities": None, "radii": 1e-4,
-            "particle_density": 2500.0, "t_end": 1.0, "dt": 0.1}
+    args = {
+        "drag": rotation_drag,
+        "positions": np.zeros((2, 3)),
+        "velocities": None,
+        "radii": 1e-4,
+        "particle_density": 2500.0,
+        "t_end": 1.0,
+        "dt": 0.1,
+    }
     args.update(kwargs)
     drag, pos, vel, rad, dens = (args.pop(k) for k in ("drag", "positions", "velocities", "radii", "particle_density"))
     with pytest.raises(ParticleInputError, match=match):
@@ -432,7 +471,8 @@ def test_sample_frames_hold_the_analytic_flow():
     h = 1e-6
     p = np.array([[0.07, 0.05, 0.04]])
     div = sum(
-        (mod.vortex_velocity(p + h * np.eye(3)[k], 0.3)[0, k] - mod.vortex_velocity(p - h * np.eye(3)[k], 0.3)[0, k]) / (2 * h)
+        (mod.vortex_velocity(p + h * np.eye(3)[k], 0.3)[0, k] - mod.vortex_velocity(p - h * np.eye(3)[k], 0.3)[0, k])
+        / (2 * h)
         for k in range(3)
     )
     assert abs(div) < 1e-6
@@ -521,7 +561,11 @@ def test_integrate_kernels_are_the_exact_exponential_integrals():
         z = beta * dt
         phi = -math.expm1(-z) / beta
         # psi = dt^2 sum_k (-z)^k / (k + 2)!, summed term by term where the closed form cancels
-        psi = dt * dt * math.fsum((-z) ** j / math.factorial(j + 2) for j in range(30)) if z < 1 else (z + math.expm1(-z)) / beta**2
+        psi = (
+            dt * dt * math.fsum((-z) ** j / math.factorial(j + 2) for j in range(30))
+            if z < 1
+            else (z + math.expm1(-z)) / beta**2
+        )
         assert integrate.phi1(beta, dt) == pytest.approx(phi, rel=1e-12)
         assert integrate.psi1(beta, dt) == pytest.approx(psi, rel=1e-12)
     assert integrate.phi1(0.0, dt) == dt and integrate.psi1(0.0, dt) == 0.5 * dt * dt

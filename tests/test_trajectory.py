@@ -178,7 +178,10 @@ def test_vtk_files_parse_and_hold_the_states(tmp_path, drag, particles, binary, 
         np.testing.assert_array_equal(arr["radius"], particles[2])
         np.testing.assert_array_equal(arr["connectivity"], np.arange(5))
         np.testing.assert_array_equal(arr["offsets"], np.arange(1, 6))
-    with pytest.raises(OutputExistsError, match=r"already holds the VTK output of an earlier run \(4 particles_\*.vtp file\(s\) and particles.pvd\)"):
+    with pytest.raises(
+        OutputExistsError,
+        match=r"already holds the VTK output of an earlier run \(4 particles_\*.vtp file\(s\) and particles.pvd\)",
+    ):
         track(drag, *particles, 2500.0, t_end=0.05, dt=0.01, vtk=folder)
 
 

@@ -90,7 +90,9 @@ def test_window_forms_are_equivalent(unit10):
     [
         pytest.param((0.6, 0, 0), (0.5, 1, 1), 1, r"window xlo \(0\.6\) is greater than xhi \(0\.5\)", id="lo>hi"),
         pytest.param((0, 0.5, 0), (1, 0.5, 1), 1, r"window is empty along y: ylo = yhi = 0\.5", id="empty"),
-        pytest.param((2, 0, 0), (3, 1, 1), 1, r"lies entirely outside the grid lo \(0, 0, 0\), hi \(1, 1, 1\)", id="outside"),
+        pytest.param(
+            (2, 0, 0), (3, 1, 1), 1, r"lies entirely outside the grid lo \(0, 0, 0\), hi \(1, 1, 1\)", id="outside"
+        ),
         pytest.param((0, 0, -1), (1, 1, 0), 1, r"entirely outside the grid .* along z", id="touching-face"),
         pytest.param((0, 0, 0), (1, 1, 1), -1, r"halo must be a whole number of cells >= 0, got -1", id="halo"),
         pytest.param((0, 0, 0), (1, 1, 1), 1.5, r"halo must be a whole number", id="halo-float"),

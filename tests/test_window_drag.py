@@ -204,12 +204,27 @@ def test_region_beyond_the_whole_grid_is_still_an_error(windowed):
 @pytest.mark.parametrize(
     "edit, code, error, match",
     [
-        pytest.param(lambda p, v, r: p.__setitem__((4, 1), np.nan), StatusCode.NONFINITE, ParticleInputError,
-                     r"particle 4: positions has the non-finite value nan", id="nonfinite"),
-        pytest.param(lambda p, v, r: r.__setitem__(5, -1e-5), StatusCode.NEGATIVE_RADIUS, ParticleInputError,
-                     r"particle 5: radius -1e-05 is negative", id="negative-radius"),
-        pytest.param(lambda p, v, r: r.__setitem__(6, 0.05), StatusCode.MESH_CHECK, MeshCheckError,
-                     r"check_mesh: particle 6 in the region has diameter 0\.1", id="mesh-check"),
+        pytest.param(
+            lambda p, v, r: p.__setitem__((4, 1), np.nan),
+            StatusCode.NONFINITE,
+            ParticleInputError,
+            r"particle 4: positions has the non-finite value nan",
+            id="nonfinite",
+        ),
+        pytest.param(
+            lambda p, v, r: r.__setitem__(5, -1e-5),
+            StatusCode.NEGATIVE_RADIUS,
+            ParticleInputError,
+            r"particle 5: radius -1e-05 is negative",
+            id="negative-radius",
+        ),
+        pytest.param(
+            lambda p, v, r: r.__setitem__(6, 0.05),
+            StatusCode.MESH_CHECK,
+            MeshCheckError,
+            r"check_mesh: particle 6 in the region has diameter 0\.1",
+            id="mesh-check",
+        ),
     ],
 )
 def test_status_code_of_each_failure(rng, windowed, edit, code, error, match):
@@ -239,7 +254,9 @@ def test_sample_outside_grid_and_outside_window(windowed):
     grid, ds, win, region = windowed
     with pytest.raises(ParticleInputError, match=r"point 1 \(9, 0\.2, 1\.1\) lies outside the grid, which covers"):
         flowseq.sample(win, "U_fluid", [[-0.25, 0.2, 1.1], [9.0, 0.2, 1.1]])
-    with pytest.raises(OutsideWindowError, match=r"point 0 \(0\.2, 0\.2, 1\.1\) needs cells outside the field's window"):
+    with pytest.raises(
+        OutsideWindowError, match=r"point 0 \(0\.2, 0\.2, 1\.1\) needs cells outside the field's window"
+    ):
         flowseq.sample(win, "U_fluid", [[0.2, 0.2, 1.1]])
 
 

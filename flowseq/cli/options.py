@@ -113,9 +113,7 @@ def add_sequence_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--extrapolation", choices=("error", "hold"), default="error", help="outside the covered times (non-periodic)"
     )
-    g.add_argument(
-        "--time-interpolation", choices=("linear", "cubic"), default="linear", help="blend between frames"
-    )
+    g.add_argument("--time-interpolation", choices=("linear", "cubic"), default="linear", help="blend between frames")
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:

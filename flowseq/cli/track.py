@@ -60,7 +60,12 @@ def _add_track_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--t-end", type=float, help="end time")
     g.add_argument("--dt", type=float, help="time step (stable for any dt: the drag is integrated exponentially)")
     g.add_argument(
-        "--gravity", nargs=3, type=float, default=(0.0, 0.0, -9.81), metavar=("GX", "GY", "GZ"), help="(default 0 0 -9.81)"
+        "--gravity",
+        nargs=3,
+        type=float,
+        default=(0.0, 0.0, -9.81),
+        metavar=("GX", "GY", "GZ"),
+        help="(default 0 0 -9.81)",
     )
     g.add_argument("--buoyancy", action="store_true", help="add buoyancy -rho_f V g")
     g.add_argument(
@@ -75,7 +80,9 @@ def _add_track_options(p: argparse.ArgumentParser) -> None:
         metavar="SCHEDULER",
         help="track the particles in chunks on a dask.distributed cluster: 'local' or an address (tcp://host:8786)",
     )
-    g.add_argument("--dask-workers", type=int, metavar="N", help="worker processes of --dask local (default: one per core)")
+    g.add_argument(
+        "--dask-workers", type=int, metavar="N", help="worker processes of --dask local (default: one per core)"
+    )
     g.add_argument("--dask-chunk", type=int, metavar="N", help="particles per dask task")
     g = p.add_argument_group("outputs")
     g.add_argument("-o", "--output", help="trajectory NetCDF file (default: <input name>_tracks.nc)")

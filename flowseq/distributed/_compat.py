@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from types import ModuleType
 
 import numpy as np
 
@@ -18,7 +19,7 @@ def _dask_missing(exc: ImportError) -> FlowseqError:
     )
 
 
-def import_dask_array():
+def import_dask_array() -> ModuleType:
     """``dask.array``, or a :class:`~flowseq.errors.FlowseqError` saying how to install it."""
     try:
         import dask.array as da
@@ -27,7 +28,7 @@ def import_dask_array():
     return da
 
 
-def import_distributed():
+def import_distributed() -> ModuleType:
     """``distributed``, or a :class:`~flowseq.errors.FlowseqError` saying how to install it."""
     try:
         import distributed
@@ -36,7 +37,7 @@ def import_distributed():
     return distributed
 
 
-def is_dask_collection(x) -> bool:
+def is_dask_collection(x: object) -> bool:
     """Whether ``x`` is a dask collection (a dask array, or an xarray object backed by one).
 
     Cheap enough for every :meth:`~flowseq.DragForce.compute` call: a numpy

@@ -6,6 +6,7 @@ import contextlib
 import os
 import re
 import threading
+from collections.abc import Iterator
 
 from ..errors import FlowseqError
 
@@ -36,7 +37,7 @@ def _limit_threads() -> None:
 
 
 @contextlib.contextmanager
-def kernel_guard():
+def kernel_guard() -> Iterator[None]:
     """Run flowseq kernels in a dask task: numba threads per ``$FLOWSEQ_NUMBA_THREADS``, layer serialised if needed.
 
     numba's ``workqueue`` threading layer must not be entered by two threads

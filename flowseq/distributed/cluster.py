@@ -23,7 +23,7 @@ __all__ = ["client_for", "WORKER_ENV"]
 WORKER_ENV = {THREADS_ENV: "1"}
 
 
-def client_for(scheduler: str, n_workers: int | None = None, **cluster_kwargs) -> distributed.Client:
+def client_for(scheduler: str, n_workers: int | None = None, **cluster_kwargs: object) -> distributed.Client:
     """The ``dask.distributed.Client`` for ``flowseq track --dask SCHEDULER``.
 
     Parameters
@@ -82,4 +82,3 @@ def client_for(scheduler: str, n_workers: int | None = None, **cluster_kwargs) -
             f"cannot reach the dask scheduler at {address} ({exc}); start one with `dask scheduler` and "
             "`dask worker ADDRESS`, or use 'local' for a cluster on this machine"
         ) from None
-

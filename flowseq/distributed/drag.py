@@ -12,6 +12,7 @@ import sys
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, ParticleInputError
 from ..particles import as_particle_array
@@ -82,9 +83,9 @@ def _drag_block(pos, vel, rad, shipment, time, block_info=None):
 
 def compute_dask(
     drag: DragForce,
-    positions,
-    velocities,
-    radii,
+    positions: ArrayLike | dask.array.Array,
+    velocities: ArrayLike | dask.array.Array,
+    radii: ArrayLike | dask.array.Array,
     time: float | None = None,
     out: None = None,
     *,

@@ -30,6 +30,8 @@ from ..errors import FlowseqError
 if TYPE_CHECKING:  # pragma: no cover
     import distributed
 
+    from ..force import DragForce
+
 __all__ = ["Shipment", "shipment_of", "on_cluster", "landed", "HELD"]
 
 #: drags a process keeps built at once (least recently used dropped first)
@@ -114,14 +116,14 @@ class Shipment:
     (once per process and token).
     """
 
-    def __init__(self, obj, *, factory: bool = False, token: str | None = None):
+    def __init__(self, obj: object, *, factory: bool = False, token: str | None = None) -> None:
         self._obj = obj  # None where the shipment was unpickled: the bytes hold it
         self.factory = bool(factory)
         self.token = token or uuid.uuid4().hex
         self._blob: bytes | None = None
         self._ticket: _Ticket | None = None  # where the scattered copies of a drag's shipment are kept
 
-    def drag(self):
+    def drag(self) -> DragForce:
         """The drag in this process."""
         if self._obj is not None and not self.factory:
             return self._obj
@@ -163,7 +165,7 @@ _TICKETS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _LOCK = threading.Lock()
 
 
-def shipment_of(drag) -> Shipment:
+def shipment_of(drag: DragForce | Shipment | Callable[[], DragForce]) -> Shipment:
     """The :class:`Shipment` of a drag (its token is the same on every call) or of a factory (a new token).
 
     Raises
@@ -185,8 +187,7 @@ def shipment_of(drag) -> Shipment:
     if callable(drag):
         return Shipment(drag, factory=True)
     raise FlowseqError(
-        "drag must be a flowseq.DragForce or a zero-argument callable returning a DragForce, "
-        f"got {type(drag).__name__}"
+        f"drag must be a flowseq.DragForce or a zero-argument callable returning a DragForce, got {type(drag).__name__}"
     )
 
 
@@ -207,6 +208,6 @@ def on_cluster(shipment: Shipment, client: distributed.Client) -> distributed.Fu
         return fut
 
 
-def landed(item):
+def landed(item: object) -> object:
     """The drag a task received (a :class:`Shipment`, as a graph argument or a scattered value)."""
     return item.drag() if isinstance(item, Shipment) else item

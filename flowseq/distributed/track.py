@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, ParticleInputError
 from ..particles import as_particle_array
@@ -22,7 +23,10 @@ from .cluster import client_for
 from .shipping import landed, on_cluster, shipment_of
 
 if TYPE_CHECKING:  # pragma: no cover
+    import dask.array
     import distributed
+
+    from ..force import DragForce
 
 __all__ = ["track_dask"]
 
@@ -76,9 +80,7 @@ def _track_chunk(shipment, data: dict, start: int, kwargs: dict):
     data = {k: (np.asarray(v) if is_dask_collection(v) else v) for k, v in data.items()}
     try:
         with kernel_guard():
-            ds = track(
-                drag, data["positions"], data["velocities"], data["radii"], data["particle_density"], **kwargs
-            )
+            ds = track(drag, data["positions"], data["velocities"], data["radii"], data["particle_density"], **kwargs)
     except FlowseqError as exc:
         raise global_index(exc, start) from None
     return ds.load()
@@ -105,10 +107,15 @@ def _write_combined(result: xr.Dataset, output, *, force: bool, flush_every: int
     attrs = {k: v for k, v in result.attrs.items() if k not in skip}
     n = result.sizes["trajectory"]
     writer = TrajectoryWriter(
-        output, n,
+        output,
+        n,
         radii=result["radius"].values if "radius" in result else None,
         density=result["particle_density"].values if "particle_density" in result else None,
-        force=force, flush_every=flush_every, length_unit=length_unit, time_unit=time_unit, attrs=attrs,
+        force=force,
+        flush_every=flush_every,
+        length_unit=length_unit,
+        time_unit=time_unit,
+        attrs=attrs,
     )
     try:
         exit_time = result["exit_time"].values
@@ -177,17 +184,17 @@ def _the_client(client, scheduler: str | None, n_workers: int | None):
 
 
 def track_dask(
-    drag,
-    positions,
-    velocities,
-    radii,
-    particle_density,
+    drag: DragForce,
+    positions: ArrayLike | dask.array.Array,
+    velocities: ArrayLike | dask.array.Array | None,
+    radii: ArrayLike | dask.array.Array,
+    particle_density: ArrayLike | dask.array.Array,
     *,
     client: distributed.Client | None = None,
     scheduler: str | None = None,
     n_workers: int | None = None,
     chunk_size: int | None = None,
-    **track_kwargs,
+    **track_kwargs: object,
 ) -> xr.Dataset:
     """:func:`flowseq.track` on a dask.distributed cluster, the particles cut into chunks.
 
@@ -253,13 +260,15 @@ def track_dask(
             client.close()
     result = _combine(parts)
     if run["output"] is not None:
-        result = _write_combined(result, run["output"], force=run["force"], flush_every=run["flush_every"],
-                                 units=run["units"])
+        result = _write_combined(
+            result, run["output"], force=run["force"], flush_every=run["flush_every"], units=run["units"]
+        )
     if run["plot"] is not None:
         from ..tracking.plot import plot_trajectories
 
-        plot_trajectories(result, run["plot"], drag=shipment.drag(), time=float(track_kwargs["t_end"]),
-                          force=run["force"])
+        plot_trajectories(
+            result, run["plot"], drag=shipment.drag(), time=float(track_kwargs["t_end"]), force=run["force"]
+        )
     return result
 
 

@@ -135,17 +135,28 @@ def read_field(
             )
         if kind == "csv":
             ds = csv_.read_csv(
-                path, columns=columns, grid=target, interpolate=interpolate, regular_mesh=regular_mesh, progress=progress
+                path,
+                columns=columns,
+                grid=target,
+                interpolate=interpolate,
+                regular_mesh=regular_mesh,
+                progress=progress,
             )
         else:
-            ds = text.read_text(path, grid=target, interpolate=interpolate, regular_mesh=regular_mesh, progress=progress)
+            ds = text.read_text(
+                path, grid=target, interpolate=interpolate, regular_mesh=regular_mesh, progress=progress
+            )
     if rho_file is not None:
-        rho = read_field(
-            rho_file,
-            grid=Grid.from_dataset(ds),
-            interpolate=interpolate,
-            regular_mesh=regular_mesh,
-        ) if file_kind(rho_file) not in BINARY_KINDS else read_field(rho_file)
+        rho = (
+            read_field(
+                rho_file,
+                grid=Grid.from_dataset(ds),
+                interpolate=interpolate,
+                regular_mesh=regular_mesh,
+            )
+            if file_kind(rho_file) not in BINARY_KINDS
+            else read_field(rho_file)
+        )
         if DENSITY not in rho:
             raise FieldFileError(f"density file has no {DENSITY!r} column (header 'x y z {DENSITY}')", rho_file)
         if not Grid.from_dataset(rho).isclose(Grid.from_dataset(ds)):

@@ -55,7 +55,9 @@ def _as_region(region):
     try:
         vals = [float(v) for v in region]
     except (TypeError, ValueError):
-        raise FlowseqError(f"region must be a flowseq region or 6 numbers xlo xhi ylo yhi zlo zhi, got {region!r}") from None
+        raise FlowseqError(
+            f"region must be a flowseq region or 6 numbers xlo xhi ylo yhi zlo zhi, got {region!r}"
+        ) from None
     if len(vals) != 6:
         raise FlowseqError(f"region as numbers needs 6 (xlo xhi ylo yhi zlo zhi), got {len(vals)}")
     from ..regions import Block
@@ -142,8 +144,9 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
             raise FieldFileError("no such file", path)
         kind = detect(path)
         if kind == "sequence":
-            keywords = dict(periodic=periodic, period=period, extrapolation=extrapolation,
-                            time_interpolation=time_interpolation)
+            keywords = dict(
+                periodic=periodic, period=period, extrapolation=extrapolation, time_interpolation=time_interpolation
+            )
             for key, value in dict(grid=grid, region=region, binsize=binsize, window=window).items():
                 if value is not None:
                     keywords[key] = value
@@ -155,7 +158,9 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
                 keywords["halo"] = halo
             ds = _open_sequence_dataset(path, **keywords)
         elif kind in BINARY_KINDS and rho_file is None and columns is None:
-            expected = resolve_grid(grid, region, binsize) if any(v is not None for v in (grid, region, binsize)) else None
+            expected = (
+                resolve_grid(grid, region, binsize) if any(v is not None for v in (grid, region, binsize)) else None
+            )
             src = open_frames(path, window, halo)
             try:
                 src.check_grid(expected)

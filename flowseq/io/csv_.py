@@ -191,7 +191,9 @@ def resolve_columns(
             f"(the header has {_available(names)})"
         )
     if len(mapping) == 3:
-        raise FlowseqError("columns maps only the coordinates; map at least one field, e.g. 'U_x': ..., 'U_y': ..., 'U_z': ...")
+        raise FlowseqError(
+            "columns maps only the coordinates; map at least one field, e.g. 'U_x': ..., 'U_y': ..., 'U_z': ..."
+        )
     missing = [(k, v) for k, v in mapping.items() if v not in names]
     if missing:
         k, v = missing[0]
@@ -213,7 +215,9 @@ def _layout(mapping: dict[str, str]) -> tuple[list[str], list[tuple[str, int, in
             have = [c for c in comps if c in mapping]
             if len(have) != 3:
                 lacking = [c for c in comps if c not in mapping]
-                raise FlowseqError(f"columns maps {', '.join(have)} but not {', '.join(lacking)}; a vector needs all three")
+                raise FlowseqError(
+                    f"columns maps {', '.join(have)} but not {', '.join(lacking)}; a vector needs all three"
+                )
             keys.extend(comps)
         else:
             keys.append(key)

@@ -41,7 +41,15 @@ if TYPE_CHECKING:
 __all__ = ["read_hdf5", "write_hdf5", "open_frames", "HDF5FrameSource", "FrameWriter"]
 
 #: attributes of HDF5 dimension scales and of netCDF-4's bookkeeping, never user data
-_INTERNAL_ATTRS = {"DIMENSION_LIST", "DIMENSION_LABELS", "REFERENCE_LIST", "CLASS", "NAME", "missing_value", "coordinates"}
+_INTERNAL_ATTRS = {
+    "DIMENSION_LIST",
+    "DIMENSION_LABELS",
+    "REFERENCE_LIST",
+    "CLASS",
+    "NAME",
+    "missing_value",
+    "coordinates",
+}
 
 #: chunk length of an unlimited time coordinate
 _TIME_CHUNK = 512
@@ -142,8 +150,10 @@ class HDF5FrameSource(FrameSource):
             scale = obj.attrs.get("scale_factor")
             offset = obj.attrs.get("add_offset")
             if scale is not None or offset is not None:
-                self._packing[name] = (1.0 if scale is None else float(np.asarray(scale).reshape(-1)[0]),
-                                       0.0 if offset is None else float(np.asarray(offset).reshape(-1)[0]))
+                self._packing[name] = (
+                    1.0 if scale is None else float(np.asarray(scale).reshape(-1)[0]),
+                    0.0 if offset is None else float(np.asarray(offset).reshape(-1)[0]),
+                )
                 dtype = np.dtype(np.float64)
             variables[name] = (_dim_names(obj), dtype, vattrs, tuple(obj.shape))
         return Header(dims=dims, coords=coords, coord_attrs=coord_attrs, attrs=attrs, variables=variables)
@@ -244,7 +254,9 @@ class FrameWriter(_FrameWriterBase):
                 v.make_scale(ax)
                 scales[ax] = v
             if any(n == 3 for n in self.variables.values()):
-                cv = f.create_dataset("component", data=np.array(["x", "y", "z"], dtype=object), dtype=h5py.string_dtype())
+                cv = f.create_dataset(
+                    "component", data=np.array(["x", "y", "z"], dtype=object), dtype=h5py.string_dtype()
+                )
                 cv.make_scale("component")
                 scales["component"] = cv
             for name, ncomp in self.variables.items():
@@ -298,9 +310,7 @@ def _set_attrs(obj, attrs: dict) -> None:
             obj.attrs[key] = value
 
 
-def write_hdf5(
-    ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype: DTypeLike | None = None
-) -> Path:
+def write_hdf5(ds: xr.Dataset, path: str | os.PathLike, *, force: bool = False, dtype: DTypeLike | None = None) -> Path:
     """Write a field dataset to an HDF5 file, atomically.
 
     Parameters

@@ -275,4 +275,3 @@ def write_netcdf(
     one frame at a time (one frame per chunk).
     """
     return write_dataset(FrameWriter, ds, path, force=force, dtype=dtype)
-

@@ -106,7 +106,9 @@ def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: b
                 continue
             tokens = _split(line, comma)
             if len(tokens) != ncol:
-                raise ParticleInputError(f"{path}:{lineno}: expected {ncol} columns ({' '.join(names)}), got {len(tokens)}")
+                raise ParticleInputError(
+                    f"{path}:{lineno}: expected {ncol} columns ({' '.join(names)}), got {len(tokens)}"
+                )
             for name, tok in zip(names, tokens):
                 try:
                     v = float(tok)
@@ -158,7 +160,9 @@ def write_forces(
             table.to_csv(tmp, index=False)
         else:
             units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
-            ds = xr.Dataset({k: ("particle", v, {"long_name": f"particle {k}", "units": units[k]}) for k, v in columns.items()})
+            ds = xr.Dataset(
+                {k: ("particle", v, {"long_name": f"particle {k}", "units": units[k]}) for k, v in columns.items()}
+            )
             if time is not None:
                 ds = ds.assign_coords(time=float(time))
             ds.attrs["title"] = "drag forces on particles (flowseq)"

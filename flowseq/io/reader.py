@@ -227,8 +227,10 @@ class FrameSource:
         except (TypeError, ValueError):
             raise SequenceError(f"{self.path}: frame index must be a whole number, got {i!r}") from None
         if k != i or not -n <= k < n:
-            span = "a steady field (frame 0 only)" if self.times is None else (
-                f"{n} frames (0..{n - 1}, times {self.times[0]:.9g}..{self.times[-1]:.9g})"
+            span = (
+                "a steady field (frame 0 only)"
+                if self.times is None
+                else (f"{n} frames (0..{n - 1}, times {self.times[0]:.9g}..{self.times[-1]:.9g})")
             )
             raise SequenceError(f"{self.path}: frame {i!r} does not exist; the file holds {span}")
         return k % n
@@ -242,8 +244,7 @@ class FrameSource:
         unknown = [n for n in names if n not in self._layouts]
         if unknown:
             raise FieldError(
-                f"{self.path} has no variable(s) {', '.join(map(repr, unknown))}; "
-                f"it holds {', '.join(self._layouts)}"
+                f"{self.path} has no variable(s) {', '.join(map(repr, unknown))}; it holds {', '.join(self._layouts)}"
             )
         return names
 
@@ -295,7 +296,9 @@ class FrameSource:
             elif d in SPATIAL_DIMS:
                 shape.append(1)
         full = arr.reshape(shape)
-        starts = tuple(k if isinstance(k, (int, np.integer)) else (k.start or 0) for k in (canon[d] for d in SPATIAL_DIMS))
+        starts = tuple(
+            k if isinstance(k, (int, np.integer)) else (k.start or 0) for k in (canon[d] for d in SPATIAL_DIMS)
+        )
         block = f", cells counted from {tuple(int(s) for s in starts)}" if any(starts) else ""
         tkey = canon.get("time")
         if tkey is None:
@@ -304,7 +307,9 @@ class FrameSource:
         frames = [int(tkey)] if isinstance(tkey, (int, np.integer)) else range(*tkey.indices(self.times.size))
         views = [full] if isinstance(tkey, (int, np.integer)) else full
         for k, view in zip(frames, views):
-            check_values({name: view}, f"{self.path}, frame {k} (time {self.times[k]:.9g}){block}", error=FieldFileError)
+            check_values(
+                {name: view}, f"{self.path}, frame {k} (time {self.times[k]:.9g}){block}", error=FieldFileError
+            )
 
     # -- public ------------------------------------------------------------
     def read_frame(self, i: int = 0, names: Iterable[str] | str | None = None) -> dict[str, np.ndarray]:
@@ -343,7 +348,9 @@ class FrameSource:
     def check_grid(self, expected: Grid | None) -> None:
         """Raise :class:`FieldFileError` unless the file's grid agrees with ``expected`` (a Grid; None skips)."""
         if isinstance(expected, Grid) and not self.file_grid.isclose(expected):
-            raise FieldFileError(f"the file's grid {self.file_grid} differs from the grid asked for {expected}", self.path)
+            raise FieldFileError(
+                f"the file's grid {self.file_grid} differs from the grid asked for {expected}", self.path
+            )
 
     def frame_dataset(self, i: int = 0, names: Iterable[str] | str | None = None) -> xr.Dataset:
         """Frame ``i`` as a steady field dataset (SPEC §2) on :attr:`grid`."""
@@ -455,4 +462,3 @@ class _LazyFrameArray(BackendArray):
         with src.lock:
             arr = src._read_block(self.name, tkey, tuple(file_keys[:3]), ckey)
         return arr[tuple(post)]
-

@@ -142,7 +142,10 @@ def _infer_dims(shape: tuple[int, ...], dims: dict[str, int], nt: int | None) ->
     spatial = tuple(dims.get(d, -1) for d in SPATIAL_DIMS)
     candidates = []
     if nt is not None:
-        candidates += [(("time",) + SPATIAL_DIMS + ("component",), (nt,) + spatial + (3,)), (("time",) + SPATIAL_DIMS, (nt,) + spatial)]
+        candidates += [
+            (("time",) + SPATIAL_DIMS + ("component",), (nt,) + spatial + (3,)),
+            (("time",) + SPATIAL_DIMS, (nt,) + spatial),
+        ]
     candidates += [(SPATIAL_DIMS + ("component",), spatial + (3,)), (SPATIAL_DIMS, spatial)]
     for names, shp in candidates:
         if tuple(shape) == shp:
@@ -221,7 +224,11 @@ def _header_grid(path, header: Header) -> Grid:
         except (FieldError, GridError) as exc:
             raise FieldFileError(f"cannot infer the grid from the coordinates: {exc}", path) from None
     try:
-        grid = Grid(header.attrs["grid_lo"], header.attrs["grid_hi"], np.asarray(header.attrs["grid_shape"]).reshape(-1).tolist())
+        grid = Grid(
+            header.attrs["grid_lo"],
+            header.attrs["grid_hi"],
+            np.asarray(header.attrs["grid_shape"]).reshape(-1).tolist(),
+        )
     except GridError as exc:
         raise FieldFileError(f"inconsistent grid attributes: {exc}", path) from None
     for k, ax in enumerate(SPATIAL_DIMS):

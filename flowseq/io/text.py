@@ -286,9 +286,7 @@ def _text_columns(ds: xr.Dataset) -> list[tuple[list[str], np.ndarray]]:
             cols = [name]
         elif dims == {"x", "y", "z", "component"} and var.sizes["component"] == 3:
             if name == "U":
-                raise FieldError(
-                    "vector 'U' would be written as U_x U_y U_z, which reads back as U_fluid; rename it"
-                )
+                raise FieldError("vector 'U' would be written as U_x U_y U_z, which reads back as U_fluid; rename it")
             arr = var.transpose("x", "y", "z", "component").values.reshape(-1, 3)
             base = "U" if name == VELOCITY else name
             cols = [base + s for s in COMPONENT_SUFFIXES]

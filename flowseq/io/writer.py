@@ -47,7 +47,6 @@ def open_frame_writer(path: str | os.PathLike, grid: Grid, variables: Mapping[st
     return cls(path, grid, variables, **kwargs)
 
 
-
 def check_storage_dtype(dtype: DTypeLike | None) -> np.dtype:
     """The storage dtype for a writer: float32 or float64."""
     if dtype is None:
@@ -138,7 +137,9 @@ class FrameWriter:
                 raise FieldError(f"nframes must be a whole number >= 1 or None, got {nframes!r}")
             nframes = int(nframes)
         self.nframes = 1 if self._steady else nframes
-        self.attrs = clean_attrs({k: v for k, v in (attrs or {}).items() if not str(k).startswith("grid_")}, str(self.path))
+        self.attrs = clean_attrs(
+            {k: v for k, v in (attrs or {}).items() if not str(k).startswith("grid_")}, str(self.path)
+        )
         self.attrs.update(grid.to_attrs())
         self.var_attrs: dict[str, dict] = {}
         for name in self.variables:
@@ -203,7 +204,9 @@ class FrameWriter:
             raise FlowseqError(f"{self.path}: use the writer in a 'with' block before writing frames")
         k = self.count
         if self.nframes is not None and k >= self.nframes:
-            raise SequenceError(f"{self.path}: frame {k} is one too many; the writer was made for nframes={self.nframes}")
+            raise SequenceError(
+                f"{self.path}: frame {k} is one too many; the writer was made for nframes={self.nframes}"
+            )
         t = None if self._steady else self._check_time(k, time)
         missing = [n for n in self.variables if n not in arrays]
         extra = [n for n in arrays if n not in self.variables]
@@ -363,4 +366,3 @@ def write_dataset(
                     frame[n] = (v.isel(time=k) if "time" in v.dims else v).values
                 writer.write(times[k], frame)
     return Path(path)
-

@@ -16,7 +16,6 @@ from .locate import cell_of
 __all__ = ["bin_exact", "bin_count", "find_row_in_bin", "scatter", "scatter_add", "divide", "fill_passes"]
 
 
-
 @njit(**JIT)
 def bin_exact(vals, n, geom, counts, flat):
     """Flat bin of each row; (status, row): 1 = row outside, 2 = row's bin already set."""

@@ -235,8 +235,13 @@ def _drag(particles, frames, params, mrf, outs):
     nmesh = 0
     for blk in prange((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
         c0, c1, c2, c3 = _drag_block(
-            blk * BLOCK_SIZE, min(n, (blk + 1) * BLOCK_SIZE), (pos, vel, rad),
-            ((u0, u1, u2, u3), (r0, r1, r2, r3)), params, mrf, (out, fluid, status),
+            blk * BLOCK_SIZE,
+            min(n, (blk + 1) * BLOCK_SIZE),
+            (pos, vel, rad),
+            ((u0, u1, u2, u3), (r0, r1, r2, r3)),
+            params,
+            mrf,
+            (out, fluid, status),
         )
         nwin += c0
         nbad += c1
@@ -254,8 +259,9 @@ def _fluid_block(start, stop, pos, frames, params, mrf, out_u, out_rho, status):
     geom, tw, nframes, (rcode, rp), _, phys, flags = unpack(params)
     interp, use_rho, want_rho = flags[0], flags[1], flags[2]
     rho_const = phys[1]
-    gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho and want_rho, mrf, out_u, out_rho, 0,
-                 status)
+    gather_block(
+        start, stop, pos, frames, tw, nframes, geom, interp, use_rho and want_rho, mrf, out_u, out_rho, 0, status
+    )
     nwin = 0
     nbad = 0
     for i in range(start, stop):
@@ -291,8 +297,15 @@ def _fluid(pos, frames, params, mrf, out_u, out_rho, status):
     nbad = 0
     for blk in prange((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
         c0, c1 = _fluid_block(
-            blk * BLOCK_SIZE, min(n, (blk + 1) * BLOCK_SIZE), pos, ((u0, u1, u2, u3), (r0, r1, r2, r3)), params, mrf,
-            out_u, out_rho, status,
+            blk * BLOCK_SIZE,
+            min(n, (blk + 1) * BLOCK_SIZE),
+            pos,
+            ((u0, u1, u2, u3), (r0, r1, r2, r3)),
+            params,
+            mrf,
+            out_u,
+            out_rho,
+            status,
         )
         nwin += c0
         nbad += c1

@@ -14,7 +14,7 @@ from numba import njit
 
 from ._jit import SCALAR
 
-__all__ = ['lerp', 'tri3', 'tri1', 'tri_c', 'bin3']
+__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3"]
 
 
 @njit(**SCALAR)
@@ -66,4 +66,6 @@ def tri_c(a, c, b, ox, oy, oz, fx, fy, fz):
     b2 = b + oy
     b4 = b + ox
     b6 = b4 + oy
-    return lerp(a[b, c], a[b + oz, c], a[b2, c], a[b2 + oz, c], a[b4, c], a[b4 + oz, c], a[b6, c], a[b6 + oz, c], fx, fy, fz)
+    return lerp(
+        a[b, c], a[b + oz, c], a[b2, c], a[b2 + oz, c], a[b4, c], a[b4 + oz, c], a[b6, c], a[b6 + oz, c], fx, fy, fz
+    )

@@ -35,8 +35,25 @@ def psi1(beta: float, dt: float) -> float:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def rates(force, u, v, mass, radii, inside, gravity, rho_ratio, nu, g_dt, zero_rel, probe_rel,
-          accel, beta, direction, speed, still):
+def rates(
+    force,
+    u,
+    v,
+    mass,
+    radii,
+    inside,
+    gravity,
+    rho_ratio,
+    nu,
+    g_dt,
+    zero_rel,
+    probe_rel,
+    accel,
+    beta,
+    direction,
+    speed,
+    still,
+):
     """Per particle: acceleration ``F/m + g_eff``, secant rate, unit relative velocity.
 
     ``still[i]`` marks particles inside the region with (numerically) zero
@@ -57,8 +74,12 @@ def rates(force, u, v, mass, radii, inside, gravity, rho_ratio, nu, g_dt, zero_r
         r1 = u[i, 1] - v[i, 1]
         r2 = u[i, 2] - v[i, 2]
         s = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-        scale = max(math.sqrt(u[i, 0] ** 2 + u[i, 1] ** 2 + u[i, 2] ** 2),
-                    math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2), g_dt, 1e-30)
+        scale = max(
+            math.sqrt(u[i, 0] ** 2 + u[i, 1] ** 2 + u[i, 2] ** 2),
+            math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2),
+            g_dt,
+            1e-30,
+        )
         if nu > 0.0:
             scale = max(scale, nu / radii[i])
         if s > zero_rel * scale:

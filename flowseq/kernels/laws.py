@@ -12,7 +12,18 @@ from numba import njit
 
 from ._jit import JIT, SCALAR
 
-__all__ = ['LAW_SCHILLER_NAUMANN', 'LAW_CONSTANT_CD', 'LAW_STOKES', 'LAW_DALLAVALLE', 'LAW_HAIDER_LEVENSPIEL', 'LAW_NPARAMS', 'cd_times_re', 'newton_cd', 'drag_factor', 'cd_times_re_array']
+__all__ = [
+    "LAW_SCHILLER_NAUMANN",
+    "LAW_CONSTANT_CD",
+    "LAW_STOKES",
+    "LAW_DALLAVALLE",
+    "LAW_HAIDER_LEVENSPIEL",
+    "LAW_NPARAMS",
+    "cd_times_re",
+    "newton_cd",
+    "drag_factor",
+    "cd_times_re_array",
+]
 
 
 # drag law codes (see flowseq.drag)

@@ -17,7 +17,7 @@ from ._jit import JIT, SCALAR
 if TYPE_CHECKING:
     from ..regions import Cone, Cylinder
 
-__all__ = ['MRF_ROW', 'mrf_row', 'mrf_params', 'mrf_frame', 'rotate']
+__all__ = ["MRF_ROW", "mrf_row", "mrf_params", "mrf_frame", "rotate"]
 
 
 # MRF row layout: one rotating region per row
@@ -88,7 +88,14 @@ def mrf_params(mrf, j):
     """Region code and 8-tuple of MRF row ``j``."""
     o = _M_REGION
     return int(mrf[j, _M_CODE]), (
-        mrf[j, o], mrf[j, o + 1], mrf[j, o + 2], mrf[j, o + 3], mrf[j, o + 4], mrf[j, o + 5], mrf[j, o + 6], mrf[j, o + 7]
+        mrf[j, o],
+        mrf[j, o + 1],
+        mrf[j, o + 2],
+        mrf[j, o + 3],
+        mrf[j, o + 4],
+        mrf[j, o + 5],
+        mrf[j, o + 6],
+        mrf[j, o + 7],
     )
 
 
@@ -98,8 +105,28 @@ def mrf_frame(mrf, j):
     o, p, v, w = _M_ORIGIN, _M_RPOS, _M_RVEL, _M_OMEGA
     return (
         (mrf[j, o], mrf[j, o + 1], mrf[j, o + 2]),
-        (mrf[j, p], mrf[j, p + 1], mrf[j, p + 2], mrf[j, p + 3], mrf[j, p + 4], mrf[j, p + 5], mrf[j, p + 6], mrf[j, p + 7], mrf[j, p + 8]),
-        (mrf[j, v], mrf[j, v + 1], mrf[j, v + 2], mrf[j, v + 3], mrf[j, v + 4], mrf[j, v + 5], mrf[j, v + 6], mrf[j, v + 7], mrf[j, v + 8]),
+        (
+            mrf[j, p],
+            mrf[j, p + 1],
+            mrf[j, p + 2],
+            mrf[j, p + 3],
+            mrf[j, p + 4],
+            mrf[j, p + 5],
+            mrf[j, p + 6],
+            mrf[j, p + 7],
+            mrf[j, p + 8],
+        ),
+        (
+            mrf[j, v],
+            mrf[j, v + 1],
+            mrf[j, v + 2],
+            mrf[j, v + 3],
+            mrf[j, v + 4],
+            mrf[j, v + 5],
+            mrf[j, v + 6],
+            mrf[j, v + 7],
+            mrf[j, v + 8],
+        ),
         (mrf[j, w], mrf[j, w + 1], mrf[j, w + 2]),
         mrf[j, _M_RELATIVE],
     )

@@ -90,7 +90,13 @@ def _sample(pts, frames, params, out, status):
     nwin = 0
     for blk in prange((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
         c1, c2, c3 = _sample_block(
-            blk * BLOCK_SIZE, min(n, (blk + 1) * BLOCK_SIZE), pts, (f0, f1, f2, f3), params, out, status,
+            blk * BLOCK_SIZE,
+            min(n, (blk + 1) * BLOCK_SIZE),
+            pts,
+            (f0, f1, f2, f3),
+            params,
+            out,
+            status,
         )
         nbad += c1
         nout += c2

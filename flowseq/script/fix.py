@@ -214,9 +214,7 @@ def _regions(values: dict, style: str, line: _Line, regions: dict, later: dict, 
     return found
 
 
-def parse_fix(
-    tokens: list[str], src: Source, regions: dict, later: dict, base_dir: Path, note: str = ""
-) -> FixConfig:
+def parse_fix(tokens: list[str], src: Source, regions: dict, later: dict, base_dir: Path, note: str = "") -> FixConfig:
     """The :class:`FixConfig` of one fix line.
 
     Parameters
@@ -257,6 +255,4 @@ def parse_fix(
             rc = found.get(kw.name)
             fields[kw.attr] = rc.region if rc else None
             fields[kw.attr + "_id"] = rc.region_id if rc else None
-    return FixConfig(
-        fix_id=fix_id, group=group, style=style, source=src, drag_law=law, keywords=tuple(order), **fields
-    )
+    return FixConfig(fix_id=fix_id, group=group, style=style, source=src, drag_law=law, keywords=tuple(order), **fields)

@@ -146,10 +146,19 @@ _STEADY_FILE = (
 #: every keyword, in the reference page's order, then flowseq's extensions
 KEYWORDS: tuple[Keyword, ...] = (
     # -- the drag law's words
-    Keyword("fluid_viscosity", "number", "fluid_viscosity", ("law.fluid_viscosity",), 0.0, range="nonneg",
-            obligatory=True),
-    Keyword("fluid_density", "number", "fluid_density", ("law.fluid_density",), 0.0, range="nonneg",
-            obligatory=True, when=("use_density_field", False)),
+    Keyword(
+        "fluid_viscosity", "number", "fluid_viscosity", ("law.fluid_viscosity",), 0.0, range="nonneg", obligatory=True
+    ),
+    Keyword(
+        "fluid_density",
+        "number",
+        "fluid_density",
+        ("law.fluid_density",),
+        0.0,
+        range="nonneg",
+        obligatory=True,
+        when=("use_density_field", False),
+    ),
     Keyword("Cd", "number", "cd", ("law.cd",), None, range="nonneg"),
     # -- the region and the grid
     Keyword("region", "region", "region", ("Grid.region", "DragForce.region"), obligatory=True),
@@ -160,28 +169,66 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("file", "path", "file", ("read_field.path",), styles=(STEADY,), obligatory=True, elsewhere=_STEADY_FILE),
     Keyword("file_coords", "path", "file_coords", ("write_coords.path",)),
     Keyword("use_density_field", "flag", "use_density_field", ("DragForce.use_density_field",), False),
-    Keyword("file_rho", "path", "file_rho", ("read_field.rho_file",), styles=(STEADY,), obligatory=True,
-            when=("use_density_field", True), missing_hint="use_density_field yes needs file_rho",
-            elsewhere=_STEADY_FILE),
+    Keyword(
+        "file_rho",
+        "path",
+        "file_rho",
+        ("read_field.rho_file",),
+        styles=(STEADY,),
+        obligatory=True,
+        when=("use_density_field", True),
+        missing_hint="use_density_field yes needs file_rho",
+        elsewhere=_STEADY_FILE,
+    ),
     Keyword("interpolate", "flag", "interpolate", ("read_field.interpolate", "open_sequence.interpolate"), False),
     Keyword("interpolateRun", "flag", "interpolate_run", ("DragForce.interpolate_run",), True),
     Keyword("attenuate", "number", "attenuate", ("DragForce.attenuate",), 1.0),
-    Keyword("MRF_region", "region", "mrf_region", ("MRF.region",), region_styles=("cylinder", "cone"),
-            region_rule="the MRF region must be a cylinder or a cone (its axis is the rotation axis)"),
+    Keyword(
+        "MRF_region",
+        "region",
+        "mrf_region",
+        ("MRF.region",),
+        region_styles=("cylinder", "cone"),
+        region_rule="the MRF region must be a cylinder or a cone (its axis is the rotation axis)",
+    ),
     Keyword("MRF_angular_velocity", "number", "mrf_angular_velocity", ("MRF.angular_velocity",)),
     # -- the transient style's keywords
     Keyword("sequence_file", "path", "sequence_file", ("open_sequence.path",), styles=(TRANSIENT,), obligatory=True),
     Keyword("is_periodic_in_time", "flag", "periodic", ("open_sequence.periodic",), False, styles=(TRANSIENT,)),
     # -- flowseq extensions
     Keyword("sphericity", "number", "sphericity", ("law.sphericity",), 1.0, range="unit", extension=True),
-    Keyword("MRF_velocity", "choice", "mrf_velocity", ("MRF.velocity",), "absolute", choices=("absolute", "relative"),
-            extension=True),
-    Keyword("time_interpolation", "choice", "time_interpolation", ("open_sequence.time_interpolation",), "linear",
-            styles=(TRANSIENT,), choices=("linear", "cubic"), extension=True),
-    Keyword("period", "number", "period", ("open_sequence.period",), None, styles=(TRANSIENT,), range="pos",
-            extension=True),
-    Keyword("extrapolation", "choice", "extrapolation", ("open_sequence.extrapolation",), "error",
-            styles=(TRANSIENT,), choices=("error", "hold"), extension=True),
+    Keyword(
+        "MRF_velocity",
+        "choice",
+        "mrf_velocity",
+        ("MRF.velocity",),
+        "absolute",
+        choices=("absolute", "relative"),
+        extension=True,
+    ),
+    Keyword(
+        "time_interpolation",
+        "choice",
+        "time_interpolation",
+        ("open_sequence.time_interpolation",),
+        "linear",
+        styles=(TRANSIENT,),
+        choices=("linear", "cubic"),
+        extension=True,
+    ),
+    Keyword(
+        "period", "number", "period", ("open_sequence.period",), None, styles=(TRANSIENT,), range="pos", extension=True
+    ),
+    Keyword(
+        "extrapolation",
+        "choice",
+        "extrapolation",
+        ("open_sequence.extrapolation",),
+        "error",
+        styles=(TRANSIENT,),
+        choices=("error", "hold"),
+        extension=True,
+    ),
 )
 
 #: keyword name -> :class:`Keyword`

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 from .core import FlowSequence
 
@@ -17,7 +18,7 @@ def convert_sequence(
     out_path: str | os.PathLike,
     *,
     force: bool = False,
-    dtype=None,
+    dtype: DTypeLike | None = None,
     progress: bool = True,
 ) -> Path:
     """Write a whole sequence to one NetCDF (``.nc``) or HDF5 (``.h5``) file with a ``time`` dimension.

@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import warnings
 from collections.abc import Callable, Iterable, Mapping
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import xarray as xr
@@ -40,8 +40,17 @@ from ..time_interp import (
 from .lazy import lazy_dataset
 from .stores import Store
 
-__all__ = ["FlowSequence", "Blend", "OpenedWith", "AUTO_GRID_POINTS_PER_CELL", "FRAMES_PER_BLEND",
-           "CHECK_PERIODIC_RTOL"]
+if TYPE_CHECKING:
+    from ..frame_cache import CacheStats
+
+__all__ = [
+    "FlowSequence",
+    "Blend",
+    "OpenedWith",
+    "AUTO_GRID_POINTS_PER_CELL",
+    "FRAMES_PER_BLEND",
+    "CHECK_PERIODIC_RTOL",
+]
 
 #: where frames are blended: in the drag kernel (per particle), once per time on
 #: the grid, or chosen per call from the number of points (``frames_at(npoints=)``)
@@ -123,13 +132,16 @@ class FlowSequence:
             # times stored as float32 (or exactly representable so): a time given in
             # float64 may lie a float32 rounding beyond the last frame; not out of range
             range_tol = 4 * _F32_EPS * float(np.max(np.abs(times)))
-        self._axis = TimeAxis(times, self.period, extrapolation=extrapolation, method=time_interpolation,
-                              range_tol=range_tol)
+        self._axis = TimeAxis(
+            times, self.period, extrapolation=extrapolation, method=time_interpolation, range_tol=range_tol
+        )
         need = FRAMES_PER_BLEND[time_interpolation]
         if cache_frames is None:
             cache_frames = need + 1
-        if not isinstance(cache_frames, (int, np.integer)) or isinstance(cache_frames, bool) or cache_frames < min(
-            need, len(times)
+        if (
+            not isinstance(cache_frames, (int, np.integer))
+            or isinstance(cache_frames, bool)
+            or cache_frames < min(need, len(times))
         ):
             raise FlowseqError(
                 f"cache_frames={cache_frames!r} cannot hold the {need} frames a {time_interpolation} blend needs; "
@@ -160,7 +172,7 @@ class FlowSequence:
         return tuple(self._store.variables)
 
     @property
-    def stats(self):
+    def stats(self) -> CacheStats:
         return self._cache.stats
 
     @property
@@ -209,12 +221,12 @@ class FlowSequence:
         return ds
 
     # -- time blending -----------------------------------------------------------
-    def terms(self, time) -> list[tuple[int, float]]:
+    def terms(self, time: float) -> list[tuple[int, float]]:
         """``[(frame, weight), ...]`` of the blend at ``time`` (no frame is loaded)."""
         return self._axis.terms(time)
 
     def frames_at(
-        self, time, names: Iterable[str] | None = None, *, npoints: int | None = None
+        self, time: float | None, names: Iterable[str] | None = None, *, npoints: int | None = None
     ) -> list[tuple[float, dict[str, np.ndarray]]]:
         """The weighted frames whose sum is the field at ``time`` (the field-source protocol).
 
@@ -258,8 +270,11 @@ class FlowSequence:
         self._prefetch_next(float(time), terms)
         if len(terms) > 1 and (
             self.blend == "grid"
-            or (self.blend == "auto" and npoints is not None
-                and npoints >= AUTO_GRID_POINTS_PER_CELL * self.grid.root.ncells)
+            or (
+                self.blend == "auto"
+                and npoints is not None
+                and npoints >= AUTO_GRID_POINTS_PER_CELL * self.grid.root.ncells
+            )
         ):
             return [(1.0, self._grid_blend(time, terms, frames, names))]
         out = [(w, {n: frames[f][n] for n in names}) for f, w in terms]
@@ -324,7 +339,7 @@ class FlowSequence:
         if frame is not None:
             self._cache.prefetch(frame, keep=[f for f, _ in terms])
 
-    def at(self, time) -> xr.Dataset:
+    def at(self, time: float) -> xr.Dataset:
         """The field at ``time``, blended from its frames (a new in-memory dataset, float64).
 
         See :meth:`frames_at` for the density under cubic blending.
@@ -421,8 +436,10 @@ class FlowSequence:
             "time_interpolation": self.time_interpolation,
             "grid": self.grid,
             "grid_description": self.grid.describe(),
-            "variables": {n: {"components": c, "dtype": str(np.dtype(d)), "units": u}
-                          for n, (c, d, u) in self._store.variables.items()},
+            "variables": {
+                n: {"components": c, "dtype": str(np.dtype(d)), "units": u}
+                for n, (c, d, u) in self._store.variables.items()
+            },
             "bytes_per_frame": per,
             "cache_frames": self.cache_frames,
             "blend": self.blend,

@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 import xarray as xr
+from numpy.typing import DTypeLike
 from xarray.backends import BackendArray
 from xarray.core import indexing
 
@@ -40,7 +41,7 @@ class SequenceArray(BackendArray):
         The stored type.
     """
 
-    def __init__(self, load: FrameLoader, name: str, shape: tuple[int, ...], dtype):
+    def __init__(self, load: FrameLoader, name: str, shape: tuple[int, ...], dtype: DTypeLike) -> None:
         self._load = load
         self.name = name
         self.shape = shape

@@ -9,15 +9,19 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, SequenceError, check_option
 from ..grid import Grid
 from ..time_interp import Extrapolation, TimeInterpolation
 from .core import Blend, FlowSequence
 from .stores import ListStore, MemoryStore, MultiTimeStore, Store
+
+if TYPE_CHECKING:
+    from ..regions import Region
 
 __all__ = ["open_sequence", "sequence_from_dataset"]
 
@@ -30,13 +34,13 @@ def open_sequence(
     extrapolation: Extrapolation = "error",
     time_interpolation: TimeInterpolation = "linear",
     grid: Grid | Literal["infer"] | None = None,
-    region=None,
-    binsize=None,
+    region: Region | None = None,
+    binsize: float | ArrayLike | None = None,
     interpolate: bool = False,
     regular_mesh: bool = True,
     cache_frames: int | None = None,
     prefetch: bool = True,
-    window=None,
+    window: ArrayLike | Region | None = None,
     halo: int = 1,
     check_periodic: bool | float = False,
     blend: Blend = "auto",
@@ -111,22 +115,46 @@ def open_sequence(
         store: Store = MultiTimeStore(p, window=window, halo=halo, grid=grid)
     else:
         index = read_sequence_file(p)
-        store = ListStore(index, grid=grid, region=region, binsize=binsize, interpolate=interpolate,
-                          regular_mesh=regular_mesh, window=window, halo=halo)
+        store = ListStore(
+            index,
+            grid=grid,
+            region=region,
+            binsize=binsize,
+            interpolate=interpolate,
+            regular_mesh=regular_mesh,
+            window=window,
+            halo=halo,
+        )
         if check_headers:
             store.check_headers()
     options = {
-        "periodic": periodic, "period": period, "extrapolation": extrapolation,
-        "time_interpolation": time_interpolation, "cache_frames": cache_frames, "prefetch": prefetch, "blend": blend,
+        "periodic": periodic,
+        "period": period,
+        "extrapolation": extrapolation,
+        "time_interpolation": time_interpolation,
+        "cache_frames": cache_frames,
+        "prefetch": prefetch,
+        "blend": blend,
     }
     # what the sequence pickles as (the periodicity check, which loads two frames, is made here, once)
     keywords = {
-        **options, "grid": grid, "region": region, "binsize": binsize, "interpolate": interpolate,
-        "regular_mesh": regular_mesh, "window": window, "halo": halo, "check_headers": check_headers,
+        **options,
+        "grid": grid,
+        "region": region,
+        "binsize": binsize,
+        "interpolate": interpolate,
+        "regular_mesh": regular_mesh,
+        "window": window,
+        "halo": halo,
+        "check_headers": check_headers,
     }
     try:
-        seq = FlowSequence(store, check_periodic=check_periodic,
-                           opened_with=(open_sequence, (os.path.abspath(p),), keywords), **options)
+        seq = FlowSequence(
+            store,
+            check_periodic=check_periodic,
+            opened_with=(open_sequence, (os.path.abspath(p),), keywords),
+            **options,
+        )
     except BaseException:
         store.close()
         raise
@@ -152,9 +180,15 @@ def sequence_from_dataset(
     pickles with ``ds`` itself.
     """
     options = {
-        "periodic": periodic, "period": period, "extrapolation": extrapolation,
-        "time_interpolation": time_interpolation, "cache_frames": cache_frames, "prefetch": prefetch, "blend": blend,
+        "periodic": periodic,
+        "period": period,
+        "extrapolation": extrapolation,
+        "time_interpolation": time_interpolation,
+        "cache_frames": cache_frames,
+        "prefetch": prefetch,
+        "blend": blend,
     }
     # pickled as the dataset and these options (the periodicity check, which loads two frames, is made here, once)
-    return FlowSequence(MemoryStore(ds), check_periodic=check_periodic,
-                        opened_with=(sequence_from_dataset, (ds,), options), **options)
+    return FlowSequence(
+        MemoryStore(ds), check_periodic=check_periodic, opened_with=(sequence_from_dataset, (ds,), options), **options
+    )

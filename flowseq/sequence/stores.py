@@ -21,13 +21,19 @@ import contextlib
 import threading
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from ..errors import FieldError, FlowseqError, SequenceError
 from ..field import DENSITY
 from ..grid import Grid
+
+if TYPE_CHECKING:
+    from ..regions import Region
+    from ..seqfile import SequenceIndex
 
 __all__ = ["Store", "MemoryStore", "MultiTimeStore", "ListStore", "dataset_variables"]
 
@@ -150,7 +156,9 @@ class MemoryStore(Store):
 class MultiTimeStore(Store):
     """Frames of one NetCDF/HDF5 file with a ``time`` dimension."""
 
-    def __init__(self, path: Path, window=None, halo: int = 1, grid=None):
+    def __init__(
+        self, path: Path, window: ArrayLike | Region | None = None, halo: int = 1, grid: Grid | None = None
+    ) -> None:
         from ..io.reader import open_frames
 
         self.source = str(path)
@@ -201,8 +209,18 @@ class ListStore(Store):
         Read only the cells covering this box plus ``halo`` cells.
     """
 
-    def __init__(self, index, *, grid=None, region=None, binsize=None, interpolate=False, regular_mesh=True,
-                 window=None, halo=1):
+    def __init__(
+        self,
+        index: SequenceIndex,
+        *,
+        grid: Grid | str | None = None,
+        region: Region | None = None,
+        binsize: float | ArrayLike | None = None,
+        interpolate: bool = False,
+        regular_mesh: bool = True,
+        window: ArrayLike | Region | None = None,
+        halo: int = 1,
+    ) -> None:
         from ..io import resolve_grid
 
         self.index = index
@@ -334,8 +352,9 @@ class ListStore(Store):
                 raise SequenceError(f"{self.index.where(i)}: density file {e.rho_path} has no {DENSITY!r}")
             arrays[DENSITY] = rho[DENSITY]
         elif e.rho_path is not None:
-            ds = read_field(e.u_path, rho_file=e.rho_path, interpolate=self._interpolate,
-                            window=self._window, halo=self._halo)
+            ds = read_field(
+                e.u_path, rho_file=e.rho_path, interpolate=self._interpolate, window=self._window, halo=self._halo
+            )
             g = Grid.from_dataset(ds)
             arrays = {n: ds[n].values for n in dataset_variables(ds)}
         return g, _contiguous(arrays)
@@ -346,8 +365,15 @@ class ListStore(Store):
 
         e = self.index.entries[i]
         text_grid = self._text_grid if self._text_grid is not None else (self._grid if self._binary else None)
-        ds = read_field(e.u_path, grid=text_grid, interpolate=self._interpolate, rho_file=e.rho_path,
-                        regular_mesh=self._regular_mesh, window=self._window, halo=self._halo)
+        ds = read_field(
+            e.u_path,
+            grid=text_grid,
+            interpolate=self._interpolate,
+            rho_file=e.rho_path,
+            regular_mesh=self._regular_mesh,
+            window=self._window,
+            halo=self._halo,
+        )
         g = Grid.from_dataset(ds)
         return g, _contiguous({n: ds[n].values for n in dataset_variables(ds)})
 

@@ -145,8 +145,20 @@ def run_sample(
     vel = drag.fluid_velocity(pos, time=0.0)
     clock = _time.perf_counter()
     ds = track(
-        drag, pos, vel, rad, cfg["particle_density"], t_end=cfg["t_end"], dt=cfg["dt"], buoyancy=True,
-        output=nc_path, output_every=cfg["output_every"], force=force, progress=progress, plot=png_path, on_exit="stop",
+        drag,
+        pos,
+        vel,
+        rad,
+        cfg["particle_density"],
+        t_end=cfg["t_end"],
+        dt=cfg["dt"],
+        buoyancy=True,
+        output=nc_path,
+        output_every=cfg["output_every"],
+        force=force,
+        progress=progress,
+        plot=png_path,
+        on_exit="stop",
     )
     seconds = _time.perf_counter() - clock
     end = summarise(ds, pos, drag.region)

@@ -170,8 +170,14 @@ def track(
     }
     check_outputs(output, vtk, plot, force)  # all of them before any is created
     rec = Recorder(
-        output, vtk, p.radii, p.density, force=force, flush_every=flush_every,
-        units=(length_unit, time_unit), attrs=attrs,
+        output,
+        vtk,
+        p.radii,
+        p.density,
+        force=force,
+        flush_every=flush_every,
+        units=(length_unit, time_unit),
+        attrs=attrs,
     )
     times = (t0, t1, dt_, n_steps)
     _run(model, rec, p.positions, p.velocities, times, every, on_exit == "stop", callback, progress)

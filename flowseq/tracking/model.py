@@ -140,8 +140,10 @@ class Model:
             r = np.maximum(re[fin], 1e-12)
             f = getattr(law, "cd_times_re", None)
             if f is None:
+
                 def f(q):
                     return law.cd(q) * q
+
             hi = np.asarray(f(r * math.exp(_DLN)), dtype=np.float64)
             lo = np.asarray(f(r * math.exp(-_DLN)), dtype=np.float64)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -197,8 +199,25 @@ class Model:
         direction = np.empty((n, 3))
         speed = np.empty(n)
         still = np.empty(n, dtype=np.bool_)
-        _k.rates(force, u, v, self.mass, self.radii, inside, self.gravity, rho_ratio, self.nu,
-                 self.g_norm * dt, _ZERO_REL, _PROBE_REL, accel, beta, direction, speed, still)
+        _k.rates(
+            force,
+            u,
+            v,
+            self.mass,
+            self.radii,
+            inside,
+            self.gravity,
+            rho_ratio,
+            self.nu,
+            self.g_norm * dt,
+            _ZERO_REL,
+            _PROBE_REL,
+            accel,
+            beta,
+            direction,
+            speed,
+            still,
+        )
         if still.any():
             self._probe_rate(x, v, t, np.flatnonzero(still), speed, beta)
         beta_par = self._tangent_rate(beta, speed, sel, count)

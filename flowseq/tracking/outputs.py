@@ -121,7 +121,9 @@ def check_trajectory_target(path: str | os.PathLike, force: bool) -> Path:
     path = check_writable(path, force)
     part = part_path(path)
     if part.exists() and not force:
-        raise OutputExistsError(f"{part} exists (left by an interrupted run?); move it away or pass force=True (or --force)")
+        raise OutputExistsError(
+            f"{part} exists (left by an interrupted run?); move it away or pass force=True (or --force)"
+        )
     return path
 
 
@@ -227,7 +229,9 @@ class TrajectoryWriter:
         """Add one observation: all particles at ``time`` (and the exit times known so far)."""
         if exit_time is not None:
             self._exit_time = np.array(exit_time, dtype=np.float64)
-        self._buffer.append((float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64)))
+        self._buffer.append(
+            (float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64))
+        )
         if len(self._buffer) >= self.flush_every:
             self.flush()
 
@@ -327,12 +331,14 @@ def trajectory_dataset(
         variables[name] = xr.Variable(("trajectory", "obs"), velocities[:, :, c].T.copy(), vattrs[name])
     if radii is not None:
         variables["radius"] = xr.Variable(
-            "trajectory", np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,)).copy(),
+            "trajectory",
+            np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,)).copy(),
             {"long_name": "particle radius", "units": length_unit},
         )
     if density is not None:
         variables["particle_density"] = xr.Variable(
-            "trajectory", np.broadcast_to(np.asarray(density, dtype=np.float64), (n,)).copy(),
+            "trajectory",
+            np.broadcast_to(np.asarray(density, dtype=np.float64), (n,)).copy(),
             _density_attrs(length_unit),
         )
     exits = np.full(n, np.nan) if exit_time is None else np.asarray(exit_time, dtype=np.float64)
@@ -396,7 +402,9 @@ class VTKSeriesWriter:
     ``velocity`` (3), ``speed``, ``radius`` and ``id``.
     """
 
-    def __init__(self, folder: str | os.PathLike, *, prefix: str = "particles", binary: bool = True, force: bool = False):
+    def __init__(
+        self, folder: str | os.PathLike, *, prefix: str = "particles", binary: bool = True, force: bool = False
+    ):
         self.folder = Path(folder)
         self.prefix = prefix
         self.binary = binary
@@ -413,7 +421,9 @@ class VTKSeriesWriter:
                     "choose another folder or pass force=True (or --force)"
                 )
         if not self.folder.parent.exists():
-            raise OutputExistsError(f"cannot write VTK files into {self.folder}: folder {self.folder.parent} does not exist")
+            raise OutputExistsError(
+                f"cannot write VTK files into {self.folder}: folder {self.folder.parent} does not exist"
+            )
         self.folder.mkdir(exist_ok=True)
         self.entries: list[tuple[float, str]] = []
 
@@ -442,7 +452,13 @@ class VTKSeriesWriter:
         root = ET.Element("VTKFile", type="PolyData", version="0.1", byte_order="LittleEndian")
         poly = ET.SubElement(root, "PolyData")
         piece = ET.SubElement(
-            poly, "Piece", NumberOfPoints=str(n), NumberOfVerts=str(n), NumberOfLines="0", NumberOfStrips="0", NumberOfPolys="0"
+            poly,
+            "Piece",
+            NumberOfPoints=str(n),
+            NumberOfVerts=str(n),
+            NumberOfLines="0",
+            NumberOfStrips="0",
+            NumberOfPolys="0",
         )
         pdata = ET.SubElement(piece, "PointData", Vectors="velocity", Scalars="radius")
         self._array(pdata, "velocity", vel, 3)

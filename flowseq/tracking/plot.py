@@ -134,7 +134,9 @@ def _draw_field(fig, ax, drag, box, axes: tuple[int, int, int], resolution: int,
     fig.colorbar(mesh, ax=ax, label="fluid speed", shrink=0.9)
     ua, ub = vel[:, ia].reshape(A.shape), vel[:, ib].reshape(A.shape)
     if np.isfinite(ua).any():
-        ax.streamplot(a, b, np.nan_to_num(ua), np.nan_to_num(ub), color="0.55", density=1.0, linewidth=0.5, arrowsize=0.6)
+        ax.streamplot(
+            a, b, np.nan_to_num(ua), np.nan_to_num(ub), color="0.55", density=1.0, linewidth=0.5, arrowsize=0.6
+        )
     ax.set_xlim(lo[ia], hi[ia])
     ax.set_ylim(lo[ib], hi[ib])
 

@@ -74,8 +74,15 @@ class Recorder:
         self.writer = None
         if output is not None:
             self.writer = TrajectoryWriter(
-                output, n, radii=radii, density=density, force=force, flush_every=flush_every,
-                length_unit=self.length_unit, time_unit=self.time_unit, attrs=attrs,
+                output,
+                n,
+                radii=radii,
+                density=density,
+                force=force,
+                flush_every=flush_every,
+                length_unit=self.length_unit,
+                time_unit=self.time_unit,
+                attrs=attrs,
             )
 
     def record(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
@@ -107,7 +114,13 @@ class Recorder:
             return open_trajectories(self.writer.close(complete=True))
         kept = self.kept
         return trajectory_dataset(
-            [e[0] for e in kept], np.stack([e[1] for e in kept]), np.stack([e[2] for e in kept]),
-            radii=self.radii, density=self.density, exit_time=self.exit_time,
-            length_unit=self.length_unit, time_unit=self.time_unit, attrs=self.attrs,
+            [e[0] for e in kept],
+            np.stack([e[1] for e in kept]),
+            np.stack([e[2] for e in kept]),
+            radii=self.radii,
+            density=self.density,
+            exit_time=self.exit_time,
+            length_unit=self.length_unit,
+            time_unit=self.time_unit,
+            attrs=self.attrs,
         )

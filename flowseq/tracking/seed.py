@@ -74,5 +74,7 @@ def seed_particles(
     else:
         raise ParticleInputError(f"radius must be a number, (lo, hi) or shape ({n},), got shape {r.shape}")
     radii = as_per_particle("radius", radii, n, "a radius")
-    vel = np.zeros((n, 3)) if velocity is None else np.broadcast_to(as_vectors("velocity", velocity, 1)[0], (n, 3)).copy()
+    vel = (
+        np.zeros((n, 3)) if velocity is None else np.broadcast_to(as_vectors("velocity", velocity, 1)[0], (n, 3)).copy()
+    )
     return out, vel, radii
