@@ -151,12 +151,13 @@ class TwoFrameSource:
     """Minimal transient source (the protocol of flowseq.force.SteadySource): linear blend of two frames."""
 
     is_transient = True
+    times = None  # the FieldSource protocol's attribute (unused here)
     variables = ("U_fluid",)
 
     def __init__(self, grid, a, b):
         self.grid, self.a, self.b = grid, a, b
 
-    def frames_at(self, time, names):
+    def frames_at(self, time, names, *, npoints=None):
         return [(1.0 - time, {"U_fluid": self.a}), (time, {"U_fluid": self.b})]
 
 
@@ -203,8 +204,8 @@ def main(argv=None):
     field32 = field.astype(np.float32)
     drag32 = flowseq.DragForce(field32, law, region=region)
     drag32.compute(pos[:10], vel[:10], rad[:10])
-    mem64 = drag._frames.ufr[0].nbytes
-    mem32 = drag32._frames.ufr[0].nbytes
+    mem64 = grid.ncells * 3 * drag.storage_dtype.itemsize  # the stored velocity
+    mem32 = grid.ncells * 3 * drag32.storage_dtype.itemsize
 
     u_b = u * 0.5 + 1.0
     drag_t = flowseq.DragForce(TwoFrameSource(grid, u, u_b), law, region=region)
