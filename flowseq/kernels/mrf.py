@@ -99,34 +99,21 @@ def mrf_params(mrf, j):
     )
 
 
+@njit(**SCALAR)
+def _matrix(mrf, j, o):
+    """The row-major 3x3 matrix stored from column ``o`` of MRF row ``j``, as a 9-tuple."""
+    r = mrf[j]
+    return (r[o], r[o + 1], r[o + 2], r[o + 3], r[o + 4], r[o + 5], r[o + 6], r[o + 7], r[o + 8])
+
+
 @njit(**JIT)
 def mrf_frame(mrf, j):
     """Origin, R(-wt), R(+wt), Omega and the relative flag of MRF row ``j`` as tuples."""
-    o, p, v, w = _M_ORIGIN, _M_RPOS, _M_RVEL, _M_OMEGA
+    o, w = _M_ORIGIN, _M_OMEGA
     return (
         (mrf[j, o], mrf[j, o + 1], mrf[j, o + 2]),
-        (
-            mrf[j, p],
-            mrf[j, p + 1],
-            mrf[j, p + 2],
-            mrf[j, p + 3],
-            mrf[j, p + 4],
-            mrf[j, p + 5],
-            mrf[j, p + 6],
-            mrf[j, p + 7],
-            mrf[j, p + 8],
-        ),
-        (
-            mrf[j, v],
-            mrf[j, v + 1],
-            mrf[j, v + 2],
-            mrf[j, v + 3],
-            mrf[j, v + 4],
-            mrf[j, v + 5],
-            mrf[j, v + 6],
-            mrf[j, v + 7],
-            mrf[j, v + 8],
-        ),
+        _matrix(mrf, j, _M_RPOS),
+        _matrix(mrf, j, _M_RVEL),
         (mrf[j, w], mrf[j, w + 1], mrf[j, w + 2]),
         mrf[j, _M_RELATIVE],
     )
