@@ -1,4 +1,4 @@
-"""Drag laws inside kernels: ``Cd Re`` and the Newton-regime ``Cd`` of each law, and the drag factor.
+"""Drag laws inside kernels: ``Cd Re``, its log-slope and the Newton-regime ``Cd`` of each law, and the drag factor.
 
 A law is ``(code, params)``: one of the ``LAW_*`` codes below and a tuple of
 :data:`LAW_NPARAMS` parameters (:attr:`flowseq.drag.DragLaw.kernel_params`).
@@ -23,6 +23,8 @@ __all__ = [
     "newton_cd",
     "drag_factor",
     "cd_times_re_array",
+    "ln_slope",
+    "ln_slope_array",
 ]
 
 
@@ -101,3 +103,40 @@ def cd_times_re_array(code, prm, re, out):
     p = (prm[0], prm[1], prm[2], prm[3])
     for i in range(re.shape[0]):
         out[i] = cd_times_re(code, p, re[i])
+
+
+@njit(**SCALAR)
+def ln_slope(code, p, re):
+    """``d ln(Cd Re) / d ln Re`` of the law ``code`` at ``re >= 0``, in closed form (1 for ``re = inf``: Newton regime).
+
+    ``F ∝ |U| (Cd Re)``, so ``1 + ln_slope`` is the exponent of ``|F| ∝ |U|^n``
+    at that Reynolds number: the tracker's tangent drag rate.
+    """
+    if not re < math.inf:
+        return 1.0
+    if code == LAW_SCHILLER_NAUMANN:
+        q = 0.15 * _power(re, 0.687)
+        if 0.44 * re >= 24.0 * (1.0 + q):  # the Newton branch of the max
+            return 1.0
+        return 0.687 * q / (1.0 + q)
+    if code == LAW_CONSTANT_CD:
+        return 1.0
+    if code == LAW_STOKES:
+        return 0.0
+    if code == LAW_DALLAVALLE:
+        s = 0.63 * math.sqrt(re)
+        return s / (s + 4.8)
+    if code == LAW_HAIDER_LEVENSPIEL:
+        q = p[0] * _power(re, p[1])
+        e = re + p[3]
+        ne = p[2] * re * re / e
+        return (24.0 * p[1] * q + ne * (re + 2.0 * p[3]) / e) / (24.0 * (1.0 + q) + ne)
+    return math.nan
+
+
+@njit(**JIT)
+def ln_slope_array(code, prm, re, out):
+    """:func:`ln_slope` of every ``re`` into ``out``."""
+    p = (prm[0], prm[1], prm[2], prm[3])
+    for i in range(re.shape[0]):
+        out[i] = ln_slope(code, p, re[i])
