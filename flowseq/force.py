@@ -343,19 +343,46 @@ class DragForce:
             raise FlowseqError("fluid_out and out must be different arrays")
         status = _check_status(status, n)
         t = as_time(time)
-        fr = self._frames_for(t, n)
-        mrf = self._mrf_rows(t)
+        params, frames, mrf = self.kernel_inputs(t, n)
         if n == 0:
             return out
-        params = _args.set_weights(self._drag_params, fr.weights, fr.n)
         params[_WANT_FLUID] = 1.0 if fluid_out is not None else 0.0
-        counts = run(_kd.drag, n, (pos, vel, rad), _kernel_frames(fr), params, mrf, (out, fluid, status))
+        counts = run(_kd.drag, n, (pos, vel, rad), frames, params, mrf, (out, fluid, status))
         nwin, nbad, nneg, nmesh = counts
         if nwin or nbad or nneg or nmesh:
             tally = np.zeros(N_CODES, dtype=np.int64)
             tally[[OUTSIDE_WINDOW, NONFINITE, NEGATIVE_RADIUS, MESH_CHECK]] = counts
             self._raise_status(tally, status, pos, vel, rad, t)
         return out
+
+    def kernel_inputs(self, time: float | None, n: int) -> tuple[np.ndarray, tuple, np.ndarray]:
+        """What the drag pass needs at ``time`` for ``n`` particles: ``(params, frames, mrf)``.
+
+        The groups of :mod:`flowseq.kernels.drag` (``params`` a fresh copy with
+        the time weights set), for :meth:`compute` and for kernels that fuse
+        the drag pass into more work (the tracker's step,
+        :mod:`flowseq.kernels.step`).
+        """
+        fr = self._frames_for(time, n)
+        mrf = self._mrf_rows(time)
+        return _args.set_weights(self._drag_params, fr.weights, fr.n), _kernel_frames(fr), mrf
+
+    def raise_for_status(
+        self,
+        counts: np.ndarray,
+        status: np.ndarray,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        radii: np.ndarray,
+        time: float | None = None,
+    ) -> None:
+        """Raise the error :meth:`compute` raises for these particles, from a drag kernel's status codes.
+
+        ``counts`` holds how many particles got each code (length
+        ``N_CODES``), ``status`` the per-particle codes; nothing is raised
+        when no error code is present (``OUTSIDE_WINDOW`` with ``outside="zero"`` is none).
+        """
+        self._raise_status(counts, status, positions, velocities, radii, time)
 
     def _raise_status(self, tally, status, pos, vel=None, rad=None, time=None) -> None:
         """The error of the first bad particle, from the kernel's status codes (or nothing, for ``outside="zero"``)."""

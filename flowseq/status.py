@@ -16,6 +16,8 @@ name                   code  meaning
 ``NONFINITE``          4     a position, velocity or radius is NaN or infinite
 ``NEGATIVE_RADIUS``    5     the radius is negative
 ``MESH_CHECK``         6     ``check_mesh``: the particle is larger than the smallest bin
+``EXITED``             7     (tracking) left the drag region in this step: its exit time was noted
+``STOPPED``            8     (tracking) stopped since it left the region (``on_exit="stop"``): not moved
 =====================  ====  ==================================================
 """
 
@@ -42,6 +44,8 @@ class StatusCode(enum.IntEnum):
     NONFINITE = 4
     NEGATIVE_RADIUS = 5
     MESH_CHECK = 6
+    EXITED = 7
+    STOPPED = 8
 
 
 # plain ints for the kernels (numba reads module globals as compile-time constants)
@@ -52,6 +56,8 @@ OUTSIDE_GRID = int(StatusCode.OUTSIDE_GRID)
 NONFINITE = int(StatusCode.NONFINITE)
 NEGATIVE_RADIUS = int(StatusCode.NEGATIVE_RADIUS)
 MESH_CHECK = int(StatusCode.MESH_CHECK)
+EXITED = int(StatusCode.EXITED)
+STOPPED = int(StatusCode.STOPPED)
 
 #: how many codes there are (the length of a kernel's count vector)
 N_CODES = len(StatusCode)

@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..status import MESH_CHECK, NEGATIVE_RADIUS, NONFINITE, OK, OUTSIDE_REGION, OUTSIDE_WINDOW
-from ._jit import BLOCK_SIZE, JIT, twins
+from ._jit import BLOCK_SIZE, JIT, SCALAR, twins
 from .args import unpack
 from .gather import bin3, tri1, tri3
 from .laws import drag_factor
@@ -47,7 +47,7 @@ from .locate import locate
 from .mrf import mrf_frame, mrf_params, rotate
 from .regions import inside
 
-__all__ = ["gather_block", "drag", "fluid"]
+__all__ = ["gather_block", "particle_code", "drag", "fluid"]
 
 
 @njit(**JIT)
@@ -150,6 +150,37 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
             out_rho[i - rho_off] = rho
 
 
+@njit(**SCALAR)
+def particle_code(x, y, z, vx, vy, vz, r, rcode, rp, gathered, check_mesh, hmin):
+    """The status of one particle of the drag pass: the first of the checks below it fails, else ``OK``.
+
+    Non-finite values (``NONFINITE``), a negative radius, outside the region
+    ``(rcode, rp)`` (``OUTSIDE_REGION``, not an error), the gather's code
+    ``gathered`` (``OUTSIDE_WINDOW`` from :func:`gather_block`), larger than
+    the smallest bin ``hmin`` with ``check_mesh`` (``MESH_CHECK``: the force
+    is still computed).  The tracker's fused step uses the same rule.
+    """
+    if not (
+        math.isfinite(x)
+        and math.isfinite(y)
+        and math.isfinite(z)
+        and math.isfinite(vx)
+        and math.isfinite(vy)
+        and math.isfinite(vz)
+        and math.isfinite(r)
+    ):
+        return NONFINITE
+    if r < 0.0:
+        return NEGATIVE_RADIUS
+    if not inside(rcode, rp, x, y, z):
+        return OUTSIDE_REGION
+    if gathered == OUTSIDE_WINDOW:
+        return OUTSIDE_WINDOW
+    if check_mesh and 2.0 * r > hmin:
+        return MESH_CHECK
+    return OK
+
+
 @njit(**JIT)
 def _drag_block(start, stop, particles, frames, params, mrf, outs):
     """Forces on particles ``start..stop-1``; returns the counts ``(outside_window, nonfinite, negative, too_big)``.
@@ -185,28 +216,17 @@ def _drag_block(start, stop, particles, frames, params, mrf, outs):
             fluid[i, 0] = 0.0
             fluid[i, 1] = 0.0
             fluid[i, 2] = 0.0
-        if not (
-            math.isfinite(x)
-            and math.isfinite(y)
-            and math.isfinite(z)
-            and math.isfinite(vx)
-            and math.isfinite(vy)
-            and math.isfinite(vz)
-            and math.isfinite(r)
-        ):
-            status[i] = NONFINITE
+        code = particle_code(x, y, z, vx, vy, vz, r, rcode, rp, status[i], check_mesh, hmin)
+        status[i] = code
+        if code == NONFINITE:
             nbad += 1
-        elif r < 0.0:
-            status[i] = NEGATIVE_RADIUS
+        elif code == NEGATIVE_RADIUS:
             nneg += 1
-        elif not inside(rcode, rp, x, y, z):
-            status[i] = OUTSIDE_REGION
-        elif status[i] == OUTSIDE_WINDOW:
+        elif code == OUTSIDE_WINDOW:
             nwin += 1
-        else:
-            if check_mesh and 2.0 * r > hmin:
-                status[i] = MESH_CHECK
-                nmesh += 1
+        elif code == MESH_CHECK:
+            nmesh += 1
+        if code == OK or code == MESH_CHECK:
             rho = rho_b[i - start] if use_rho else rho_c
             if want_fluid:
                 fluid[i, 0] = out[i, 0]

@@ -18,7 +18,7 @@ import xarray as xr
 from numpy.typing import ArrayLike
 
 from ..particles import as_vectors
-from .model import Model, step
+from .model import FusedModel, Model, step
 from .record import Recorder, check_outputs
 from .validate import check_options, check_output_every, check_particles, check_time_range, check_times
 
@@ -201,27 +201,27 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
     from tqdm.auto import tqdm
 
     t0, t1, dt, n_steps = times
+    stepper = (
+        _Fused(model, stop, rec.exit_time) if FusedModel.usable(model.drag) else _Generic(model, stop, rec.exit_time)
+    )
     bar = tqdm(total=n_steps, disable=not progress, unit="step", desc="track", leave=True)
     t = t0
-    active = np.ones(len(x), dtype=bool)
-    if model.region is not None:
-        outside = ~model.inside(x)
-        rec.exit_time[outside] = t0
-        if stop:
-            active &= ~outside
-            v = np.where(outside[:, None], 0.0, v)
     k = 0
     try:
-        rec.record(t, x, v)
+        v = stepper.start(x, v, t0)
+        rec.record(t, x, v, owned=True)
+        exits = 0
         for k in range(1, n_steps + 1):
             t_next = t1 if k == n_steps else t0 + k * dt
-            x, v = _advance(model, x, v, active, t, t_next - t)
+            recorded = k % every == 0 or k == n_steps
+            x, v, new_exits = stepper.step(x, v, t, t_next, recorded or callback is not None)
+            exits += new_exits
             t = t_next
-            if model.region is not None:
-                v = _note_exits(model, x, v, t, rec.exit_time, active, stop)
-            if k % every == 0 or k == n_steps:
-                rec.record(t, x, v)
+            if recorded:
+                rec.record(t, x, v, owned=True, exits_changed=exits > 0)
+                exits = 0
             if callback is not None:
+                rec.settle()  # the callback sees the files as they are after this step
                 xv, vv = x.view(), v.view()
                 xv.flags.writeable = False
                 vv.flags.writeable = False
@@ -233,6 +233,56 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
         rec.interrupted(exc, k, t)
         raise
     bar.close()
+
+
+class _Fused:
+    """Steps of :class:`~flowseq.tracking.model.FusedModel`, reusing the state arrays nobody else holds."""
+
+    def __init__(self, model: Model, stop: bool, exit_time: np.ndarray) -> None:
+        self.fused = FusedModel(model, stop, exit_time)
+        self.spare: tuple[np.ndarray, np.ndarray] | None = None
+        self.held = True  # the current state was handed out (recorded or shown to the callback)
+
+    def start(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+        self.fused.first_exits(x, v, t)
+        return v
+
+    def step(self, x, v, t: float, t_next: float, hand_out: bool):
+        """Step; the new state is handed out (never written again) when ``hand_out``."""
+        if self.spare is None:
+            xo, vo = np.empty_like(x), np.empty_like(v)
+        else:
+            (xo, vo), self.spare = self.spare, None
+        new_exits = self.fused.step(x, v, t, t_next, xo, vo)
+        if not self.held:
+            self.spare = (x, v)
+        self.held = hand_out
+        return xo, vo, new_exits
+
+
+class _Generic:
+    """Steps of :func:`~flowseq.tracking.model.step` for any drag object; every step makes new arrays."""
+
+    def __init__(self, model: Model, stop: bool, exit_time: np.ndarray) -> None:
+        self.model, self.stop, self.exit_time = model, stop, exit_time
+        self.active = np.ones(len(exit_time), dtype=bool)
+
+    def start(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+        model = self.model
+        if model.region is not None:
+            outside = ~model.inside(x)
+            self.exit_time[outside] = t
+            if self.stop:
+                self.active &= ~outside
+                v = np.where(outside[:, None], 0.0, v)
+        return v
+
+    def step(self, x, v, t: float, t_next: float, hand_out: bool):
+        model = self.model
+        x, v = _advance(model, x, v, self.active, t, t_next - t)
+        if model.region is not None:
+            v = _note_exits(model, x, v, t_next, self.exit_time, self.active, self.stop)
+        return x, v, 1  # (exits not counted: the exit times may have changed)
 
 
 def _advance(model: Model, x, v, active: np.ndarray, t: float, h: float):

@@ -8,6 +8,15 @@ rates across (secant) and along (tangent, from the law's ``Cd(Re)``) the
 relative velocity.  :func:`step` is the exponential midpoint step built on
 it.  The per-particle loops are the kernels of :mod:`flowseq.kernels.integrate`.
 
+That path serves any drag object with ``compute`` and ``fluid_velocity``.
+For a :class:`~flowseq.DragForce`, :class:`FusedModel` does the same step in
+two parallel passes of :mod:`flowseq.kernels.step` (gather, drag,
+linearisation and update fused per particle; exits and status from the
+kernel's codes), with the same arithmetic.  The tangent rate's slope
+``d ln(Cd Re)/d ln Re`` is the law's closed form
+(:func:`flowseq.kernels.laws.ln_slope`) on both paths; only a foreign law
+object (with ``cd`` but no ``kernel_code``) is differentiated numerically.
+
 The scheme
 ----------
 With the drag ``F(v)`` linearised about a state, the particle obeys
@@ -43,18 +52,24 @@ import numpy as np
 
 from ..errors import ParticleInputError
 from ..kernels import integrate as _k
+from ..kernels import laws as _laws
+from ..kernels import step as _ks
+from ..kernels._jit import BLOCK_SIZE, run
+from ..status import ERROR_ORDER, EXITED, N_CODES, STATUS_DTYPE
 
 if TYPE_CHECKING:
     from ..force import DragForce
 
-__all__ = ["Model", "Linearisation", "step"]
+__all__ = ["Model", "Linearisation", "step", "FusedModel"]
 
 #: |U_rel| below this fraction of the velocity scale counts as zero relative velocity
 _ZERO_REL = 1e-10
 #: size of the relative-velocity probe (fraction of the velocity scale) used when U_rel = 0
 _PROBE_REL = 1e-7
-#: step (in ln Re) of the central difference for d ln(Cd Re) / d ln Re
+#: step (in ln Re) of the central difference for d ln(Cd Re) / d ln Re of a foreign law
 _DLN = 1e-4
+#: physical laws have |F| ∝ |U|^(1..2): the slope is kept in this range (the rate positive and bounded)
+_SLOPE_CLIP = (-0.5, 2.0)
 
 
 class Linearisation:
@@ -134,6 +149,11 @@ class Model:
         law = self.law
         if law is None or re.size == 0:
             return np.zeros_like(re)
+        code = getattr(law, "kernel_code", -1)
+        if code >= 0:  # a flowseq law: its closed form
+            out = np.empty_like(re)
+            _laws.ln_slope_array(int(code), np.asarray(law.kernel_params, dtype=np.float64), re, out)
+            return np.clip(out, *_SLOPE_CLIP)
         fin = np.isfinite(re)
         out = np.ones_like(re)  # Newton regime (nu = 0): Cd Re ∝ Re
         if fin.any():
@@ -149,8 +169,7 @@ class Model:
             with np.errstate(divide="ignore", invalid="ignore"):
                 s = (np.log(hi) - np.log(lo)) / (2 * _DLN)
             out[fin] = np.where(np.isfinite(s), s, 0.0)
-        # physical laws have |F| ∝ |U|^(1..2); keep the rate positive and bounded
-        return np.clip(out, -0.5, 2.0)
+        return np.clip(out, *_SLOPE_CLIP)
 
     def _density_ratio(self, x: np.ndarray, t: float, sel) -> np.ndarray:
         """``rho_f / rho_p`` of the particles ``sel`` (inside the region), 0 elsewhere and without buoyancy."""
@@ -244,3 +263,65 @@ def step(model: Model, x: np.ndarray, v: np.ndarray, t: float, dt: float) -> tup
     x_mid, v_mid = model.linearise(x, v, t, dt).advance(x, v, h)
     # re-linearise at the midpoint and integrate the full step from the start state
     return model.linearise(x_mid, v_mid, t + h, dt).advance(x, v, dt)
+
+
+class FusedModel:
+    """The exponential midpoint step of :func:`step` for a :class:`~flowseq.DragForce`, in two fused passes.
+
+    State arrays are allocated once; :meth:`step` writes into the caller's
+    output arrays.  ``exit_time`` (NaN until a particle first leaves the
+    region) is filled by the kernel; with ``stop`` a particle that leaves is
+    stopped there (zero velocity, not moved again).
+    """
+
+    def __init__(self, model: Model, stop: bool, exit_time: np.ndarray) -> None:
+        self.drag = model.drag
+        n = len(model.radii)
+        self.n = n
+        self.stop = bool(stop)
+        self.g_norm = model.g_norm
+        self.exit_time = exit_time
+        self.active = np.ones(n, dtype=np.uint8)
+        self.per = (model.radii, model.mass, model.density, self.active, exit_time)
+        self.tp = _ks.tracker_params(model.gravity, _ZERO_REL, _PROBE_REL, model.buoyancy, stop, _SLOPE_CLIP)
+        self.work = (np.empty((n, 3)), np.empty(n), np.empty(n, dtype=STATUS_DTYPE))
+        self.mid = (np.empty((n, 3)), np.empty((n, 3)))
+        self.counts = np.zeros(((n + BLOCK_SIZE - 1) // BLOCK_SIZE, N_CODES), dtype=np.int64)
+
+    @staticmethod
+    def usable(drag: object) -> bool:
+        """Whether ``drag`` is a DragForce whose drag pass is the library's own (not overridden)."""
+        from ..force import DragForce
+
+        return isinstance(drag, DragForce) and type(drag).compute is DragForce.compute
+
+    @property
+    def status(self) -> np.ndarray:
+        """The per-particle status codes of the last pass (:mod:`flowseq.status`)."""
+        return self.work[2]
+
+    def first_exits(self, x: np.ndarray, v: np.ndarray, t: float) -> int:
+        """Note ``t`` as the exit time of the particles outside the region at the start (stopping them with ``stop``)."""
+        params = self.drag.kernel_inputs(t, 0)[0]
+        return int(_ks.first_exits(x, v, self.active, self.exit_time, params, t, self.stop))
+
+    def step(self, x: np.ndarray, v: np.ndarray, t: float, t_next: float, x_out: np.ndarray, v_out: np.ndarray) -> int:
+        """Step from ``(x, v)`` at ``t`` to ``t_next`` into ``(x_out, v_out)``; returns how many particles left the region."""
+        dt = t_next - t
+        h = 0.5 * dt
+        xm, vm = self.mid
+        self._stage((x, v, x, v, xm, vm), t, h, dt, t + h, False)
+        tally = self._stage((x, v, xm, vm, x_out, v_out), t + h, dt, dt, t_next, True)
+        return int(tally[EXITED])
+
+    def _stage(self, state: tuple, t_lin: float, tau: float, dt: float, t_end: float, exits: bool) -> np.ndarray:
+        """One pass: linearise at ``state[2:4]`` (time ``t_lin``), integrate over ``tau``; the drag errors raised."""
+        params, frames, mrf = self.drag.kernel_inputs(t_lin, self.n)
+        _ks.set_stage(self.tp, tau, t_end, exits, self.g_norm * dt)
+        counts = self.counts
+        counts.fill(0)
+        run(_ks.stage, self.n, *state, *self.per, frames, params, mrf, self.tp, *self.work, counts)
+        tally = counts.sum(axis=0)
+        if tally[list(ERROR_ORDER)].any():
+            self.drag.raise_for_status(tally, self.status, state[2], state[3], self.per[0], t_lin)
+        return tally
