@@ -1,53 +1,228 @@
-"""Benchmark: flowseq.track per step vs the drag evaluations it cannot avoid.
+"""Benchmark: flowseq.track's fused step against the kernel passes it contains (issue 15).
 
-Baseline ("2 x DragForce.compute"): two calls of DragForce.compute per step
-(the exponential midpoint scheme evaluates the drag twice per step) on the
-same particles, field and times.  Prints track time / baseline time: the
-cost of everything else (fluid velocity sampling for the relaxation rates,
-the exponential update, region checks, recording).
+On a 128 x 128 x 64 float32 field, steady and transient (a periodic
+in-memory sequence of 8 frames), for 1e4, 1e5 and 1e6 particles, prints
 
-    python benchmarks/bench_track.py [N]
+- ``track / passes``: the step time of ``track`` over the time of the two
+  fused kernel passes it makes per step (:data:`flowseq.kernels.step.stage`),
+  called directly on the same state: track's own work is the rest;
+- ``track / 2 compute``: the same over two ``DragForce.compute`` calls (the
+  drag alone, the baseline of the unfused tracker);
+- ``us/p-step``: microseconds per particle-step of ``track``;
+- ``rec mem / none`` and ``rec nc / none``: recording every step (in memory;
+  to a NetCDF file) over recording none;
+- at 1e6 particles, 2 threads / 1 thread (speed-up), each run in a
+  subprocess with ``NUMBA_NUM_THREADS``;
+- for scale, a Parcels-style RK4 tracer step in numpy (trilinear sampling of
+  the same steady field, 4 stages) in us per particle-step.
+
+Ratios are from one process (interleaved, best of 3); the machine may be shared.
+
+    python benchmarks/bench_track.py            # all of it
+    python benchmarks/bench_track.py --threads  # (internal) one thread-scaling run
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+import xarray as xr
 
-from flowseq import Block
-from flowseq.tracking import sample_drag, seed_particles, track
+import flowseq
+from flowseq import Block, DragForce, Grid, make_field, track
+from flowseq.kernels import step as _ks
+from flowseq.kernels._jit import run
+from flowseq.sequence.openers import sequence_from_dataset
+from flowseq.tracking.model import FusedModel, Model
+from flowseq.tracking.validate import check_particles
+
+SHAPE = (128, 128, 64)
+REGION = Block(0.0, 1.28, 0.0, 1.28, 0.0, 0.64)
+LAW = flowseq.SchillerNaumann(1e-6, 1000.0)
+DT = 0.002
 
 
-def main(n: int = 100_000, steps: int = 20, dt: float = 0.005) -> None:
-    drag = sample_drag()
-    pos, _, rad = seed_particles(Block(0.02, 0.30, 0.01, 0.15, 0.01, 0.11), n, (40e-6, 160e-6), seed=1)
-    vel = drag.fluid_velocity(pos, time=0.0)
-    track(drag, pos[:10], vel[:10], rad[:10], 2500.0, t_end=2 * dt, dt=dt)  # warm up (numba, frames)
-    out = np.empty_like(pos)
+def _velocity(grid: Grid, phase: float) -> np.ndarray:
+    x, y, z = np.meshgrid(*grid.centers(), indexing="ij")
+    k = 2 * np.pi / 0.64
+    u = np.stack(
+        [
+            0.2 * np.sin(k * x + phase) * np.cos(k * y),
+            -0.2 * np.cos(k * x + phase) * np.sin(k * y),
+            0.05 * np.sin(k * z),
+        ],
+        -1,
+    )
+    return u.astype(np.float32)
 
-    def baseline():
-        for k in range(steps):
-            drag.compute(pos, vel, rad, time=k * dt, out=out)
-            drag.compute(pos, vel, rad, time=(k + 0.5) * dt, out=out)
 
-    def tracked_run():
-        track(drag, pos, vel, rad, 2500.0, t_end=steps * dt, dt=dt, output_every=10**9)
+def drags() -> dict[str, DragForce]:
+    grid = Grid.from_region(REGION, 0.01)
+    assert grid.shape == SHAPE
+    steady = DragForce(make_field(grid, {"U_fluid": _velocity(grid, 0.0)}), LAW, region=REGION)
+    times = np.arange(8) * 0.05
+    frames = [make_field(grid, {"U_fluid": _velocity(grid, 2 * np.pi * t / 0.4)}) for t in times]
+    ds = xr.concat([f.assign_coords(time=t) for f, t in zip(frames, times)], dim="time")
+    seq = sequence_from_dataset(ds, periodic=True, period=0.4)
+    return {"steady": steady, "transient": DragForce(seq, LAW, region=REGION)}
 
-    base, tracked = [], []
-    for _ in range(3):  # interleaved, best of 3: the machine is shared
-        for fn, acc in ((baseline, base), (tracked_run, tracked)):
+
+def particles(n: int, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform((0.05, 0.05, 0.05), (1.23, 1.23, 0.59), (n, 3))
+    rad = rng.uniform(40e-6, 160e-6, n)
+    return pos, rad
+
+
+def _best(fns: dict, repeat: int = 3) -> dict:
+    best = {k: np.inf for k in fns}
+    for _ in range(repeat):  # interleaved: a shared machine slows all of them alike
+        for k, fn in fns.items():
             t0 = time.perf_counter()
             fn()
-            acc.append(time.perf_counter() - t0)
-    base, tracked = min(base), min(tracked)
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
+
+
+def _passes(drag: DragForce, pos, vel, rad, steps: int):
+    """The two fused passes per step, called directly (no loop, no recording around them)."""
+    p = check_particles(pos, vel, rad, 2500.0)
+    model = Model(drag, p.radii, p.mass, p.density, np.array([0.0, 0.0, -9.81]), False)
+    fused = FusedModel(model, False, np.full(len(pos), np.nan))
+    x, v = p.positions, p.velocities
+    xo, vo = np.empty_like(x), np.empty_like(v)
+    xm, vm = fused.mid
+
+    def go():
+        for k in range(steps):
+            t = k * DT
+            for state, tl, tau, exits in (
+                ((x, v, x, v, xm, vm), t, DT / 2, False),
+                ((x, v, xm, vm, xo, vo), t + DT / 2, DT, True),
+            ):
+                params, frames, mrf = drag.kernel_inputs(tl, len(x))
+                _ks.set_stage(fused.tp, tau, t + DT, exits, 9.81 * DT)
+                fused.counts.fill(0)
+                run(_ks.stage, len(x), *state, *fused.per, frames, params, mrf, fused.tp, *fused.work, fused.counts)
+
+    return go
+
+
+def _rk4_numpy(grid: Grid, u: np.ndarray, pos: np.ndarray, steps: int):
+    """A Parcels-style RK4 tracer step: 4 trilinear samples of the steady field, vectorised numpy."""
+    lo = np.asarray(grid.lo) + 0.5 * np.asarray(grid.spacing)
+    h = np.asarray(grid.spacing)
+    n = np.asarray(grid.shape)
+
+    def sample(p):
+        t = np.clip((p - lo) / h, 0, n - 1.000001)
+        i = np.floor(t).astype(np.int64)
+        f = t - i
+        out = np.zeros_like(p)
+        for dx in (0, 1):
+            wx = f[:, 0] if dx else 1 - f[:, 0]
+            for dy in (0, 1):
+                wy = f[:, 1] if dy else 1 - f[:, 1]
+                for dz in (0, 1):
+                    wz = f[:, 2] if dz else 1 - f[:, 2]
+                    out += (wx * wy * wz)[:, None] * u[i[:, 0] + dx, i[:, 1] + dy, i[:, 2] + dz]
+        return out
+
+    def go():
+        p = pos.copy()
+        for _ in range(steps):
+            k1 = sample(p)
+            k2 = sample(p + 0.5 * DT * k1)
+            k3 = sample(p + 0.5 * DT * k2)
+            k4 = sample(p + DT * k3)
+            p += DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    return go
+
+
+def measure(name: str, drag: DragForce, n: int, steps: int, folder: Path) -> dict:
+    pos, rad = particles(n)
+    vel = drag.fluid_velocity(pos, time=0.0)
+    out = np.empty_like(pos)
+    kw = dict(t_end=steps * DT, dt=DT)
+
+    def computes():
+        for k in range(steps):
+            drag.compute(pos, vel, rad, time=k * DT, out=out)
+            drag.compute(pos, vel, rad, time=(k + 0.5) * DT, out=out)
+
+    def to_file():
+        track(drag, pos, vel, rad, 2500.0, output=folder / f"{name}_{n}.nc", force=True, **kw).close()
+
+    fns = {
+        "track": lambda: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw),
+        "passes": _passes(drag, pos, vel, rad, steps),
+        "computes": computes,
+        "rec_mem": lambda: track(drag, pos, vel, rad, 2500.0, output_every=1, **kw),
+        "rec_nc": to_file,
+    }
+    fns["track"]()  # warm up (frames, caches)
+    return _best(fns)
+
+
+def thread_run() -> None:
+    """One run at 1e6 particles with this process's NUMBA_NUM_THREADS: prints the best step time per field."""
+    n, steps = 1_000_000, 4
+    for name, drag in drags().items():
+        pos, rad = particles(n)
+        vel = drag.fluid_velocity(pos, time=0.0)
+        t = _best({"t": lambda: track(drag, pos, vel, rad, 2500.0, t_end=steps * DT, dt=DT, output_every=10**9)})
+        print(name, t["t"] / steps)
+
+
+def threads() -> dict:
+    times = {}
+    for k in (1, 2):
+        env = dict(os.environ, NUMBA_NUM_THREADS=str(k))
+        res = subprocess.run(
+            [sys.executable, __file__, "--threads"], env=env, capture_output=True, text=True, check=True
+        )
+        times[k] = {line.split()[0]: float(line.split()[1]) for line in res.stdout.splitlines() if line.strip()}
+    return times
+
+
+def main() -> None:
+    all_drags = drags()
+    print(f"field {SHAPE} float32, {LAW!r}, dt = {DT}")
     print(
-        f"N = {n}, {steps} steps: track {tracked / steps * 1e3:.1f} ms/step, "
-        f"baseline 2 x DragForce.compute {base / steps * 1e3:.1f} ms/step"
+        f"{'field':10s} {'N':>8s} {'track/passes':>13s} {'track/2compute':>15s} {'us/p-step':>10s} "
+        f"{'rec mem/none':>13s} {'rec nc/none':>12s}"
     )
-    print(f"ratio track / (2 x DragForce.compute) = {tracked / base:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n, steps in ((10_000, 40), (100_000, 10), (1_000_000, 3)):
+            for name, drag in all_drags.items():
+                b = measure(name, drag, n, steps, Path(tmp))
+                print(
+                    f"{name:10s} {n:8d} {b['track'] / b['passes']:13.2f} {b['track'] / b['computes']:15.2f} "
+                    f"{b['track'] / (steps * n) * 1e6:10.3f} {b['rec_mem'] / b['track']:13.2f} "
+                    f"{b['rec_nc'] / b['track']:12.2f}"
+                )
+    t = threads()
+    for name in t[1]:
+        print(
+            f"{name}: 1e6 particles, 1 thread {t[1][name] * 1e3:.0f} ms/step, 2 threads {t[2][name] * 1e3:.0f} ms/step, "
+            f"speed-up {t[1][name] / t[2][name]:.2f}"
+        )
+    steady = all_drags["steady"]
+    pos, _ = particles(100_000)
+    field = _velocity(steady.grid, 0.0).astype(np.float64)
+    rk4 = _best({"rk4": _rk4_numpy(steady.grid, field, pos, 5)}, repeat=2)["rk4"]
+    print(f"numpy RK4 tracer (Parcels-style), 1e5 particles: {rk4 / (5 * 100_000) * 1e6:.3f} us/particle-step")
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 100_000)
+    if "--threads" in sys.argv:
+        thread_run()
+    else:
+        main()

@@ -85,7 +85,12 @@ def _cases():
     yield "buoyancy", rho, (x0, None, rad, 1200.0), dict(kw, buoyancy=True)
     transient = sample_drag()
     xs, _, rs = seed_particles(Block(0.02, 0.30, 0.01, 0.15, 0.01, 0.11), 300, (40e-6, 160e-6), seed=1)
-    yield "periodic", transient, (xs, transient.fluid_velocity(xs, 1.9), rs, 2500.0), dict(t_start=1.9, t_end=2.3, dt=0.013)
+    yield (
+        "periodic",
+        transient,
+        (xs, transient.fluid_velocity(xs, 1.9), rs, 2500.0),
+        dict(t_start=1.9, t_end=2.3, dt=0.013),
+    )
     grid = Grid.from_region(Block(-1, 1, -1, 1, -1, 1), 0.25)
     x, y, _ = np.meshgrid(*grid.centers(), indexing="ij")
     mrf = flowseq.MRF(flowseq.Cylinder("z", 0.0, 0.0, 0.8, -0.5, 0.5), 2.0, velocity="relative")
@@ -160,7 +165,9 @@ def test_exit_is_recorded_at_the_step_it_happens(on_exit):
 
 def test_status_codes_of_the_fused_step():
     drag = _stream()
-    p = flowseq.tracking.validate.check_particles([[0.49, 0.5, 0.5], [0.1, 0.5, 0.5], [0.7, 0.5, 0.5]], None, 1e-6, RHO_F)
+    p = flowseq.tracking.validate.check_particles(
+        [[0.49, 0.5, 0.5], [0.1, 0.5, 0.5], [0.7, 0.5, 0.5]], None, 1e-6, RHO_F
+    )
     model = flowseq.tracking.model.Model(drag, p.radii, p.mass, p.density, np.zeros(3), False)
     exit_time = np.full(3, np.nan)
     fused = FusedModel(model, True, exit_time)
