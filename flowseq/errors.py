@@ -17,6 +17,7 @@ __all__ = [
     "RegionError",
     "FieldFileError",
     "OutputExistsError",
+    "WriteError",
     "FieldError",
     "SequenceError",
     "TimeRangeError",
@@ -56,6 +57,18 @@ class FieldFileError(FlowseqError):
 
 class OutputExistsError(FlowseqError):
     """An output file exists and overwriting was not allowed."""
+
+
+class WriteError(FlowseqError):
+    """Writing an output failed (no space, file too large, read-only, bad path); names the file and why.
+
+    ``path`` is the file, ``errno`` the operating system's error number when known.
+    """
+
+    def __init__(self, message: str, path: object = None, errno: int | None = None):
+        super().__init__(message)
+        self.path = path
+        self.errno = errno
 
 
 class FieldError(FlowseqError):

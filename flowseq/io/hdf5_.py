@@ -19,6 +19,7 @@ canonical order ``([time,] x, y, z[, component])`` and recognised by shape.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from pathlib import Path
@@ -28,6 +29,7 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike, DTypeLike
 
+from ._atomic import quiet_teardown
 from .detect import sniff_magic
 from .reader import FrameSource
 from .schema import COORDINATE_NAMES, Header
@@ -276,11 +278,16 @@ class FrameWriter(_FrameWriterBase):
                 _set_attrs(d, self.var_attrs[name])
             _set_attrs(f, self.attrs)
         except BaseException:
-            f.close()
+            with quiet_teardown(), contextlib.suppress(Exception):
+                f.close()
             self._file = None
             raise
 
     def _write_frame(self, k: int, time, arrays: dict[str, np.ndarray]) -> None:
+        with quiet_teardown():  # a failed write: the dataset objects' teardown fails too, quietly
+            self._write_arrays(k, time, arrays)
+
+    def _write_arrays(self, k: int, time, arrays: dict[str, np.ndarray]) -> None:
         f = self._file
         if self._steady:
             for name, arr in arrays.items():
@@ -297,7 +304,8 @@ class FrameWriter(_FrameWriterBase):
     def _finish(self) -> None:
         f, self._file = self._file, None
         if f is not None:
-            f.close()
+            with quiet_teardown():
+                f.close()
 
 
 def _set_attrs(obj, attrs: dict) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike, DTypeLike
 
+from ._atomic import close_netcdf
 from .detect import sniff_magic
 from .reader import FrameSource
 from .schema import COORDINATE_NAMES, Header
@@ -220,7 +221,7 @@ class FrameWriter(_FrameWriterBase):
                     _set_attrs(v, self.var_attrs[name])
                 _set_attrs(nc, self.attrs)
             except BaseException:
-                nc.close()
+                close_netcdf(nc)
                 self._file = None
                 raise
 
@@ -239,7 +240,9 @@ class FrameWriter(_FrameWriterBase):
         nc, self._file = self._file, None
         if nc is not None:
             with NETCDF_LOCK:
-                nc.close()
+                failed = close_netcdf(nc)
+            if failed is not None:
+                raise failed
 
 
 def _set_attrs(obj, attrs: dict) -> None:

@@ -39,8 +39,8 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike
 
-from ..errors import OutputExistsError
-from ..io._atomic import atomic_output, check_writable
+from ..errors import OutputExistsError, WriteError
+from ..io._atomic import atomic_output, check_writable, close_netcdf, os_reason, release_after_failure, write_error
 from ..io.netcdf_ import NETCDF_LOCK
 
 __all__ = [
@@ -218,9 +218,11 @@ class TrajectoryWriter:
             gattrs["flowseq_complete"] = np.int32(0)
             nc.setncatts(gattrs)
             nc.sync()
-        except BaseException:
-            nc.close()
+        except BaseException as exc:
+            close_netcdf(nc)
             self.part.unlink(missing_ok=True)
+            if isinstance(exc, (OSError, RuntimeError)):
+                raise write_error(self.part, exc, probe=self.part) from None
             raise
 
     def append(
@@ -232,13 +234,46 @@ class TrajectoryWriter:
         self._buffer.append(
             (float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64))
         )
+        if self.closed:
+            raise WriteError(f"{self.part} is closed (after a failed write); no more observations can be added")
         if len(self._buffer) >= self.flush_every:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered observations and sync the file to disk."""
+        """Write the buffered observations and sync the file to disk.
+
+        Raises
+        ------
+        WriteError
+            Writing failed (no space, a file-size limit, ...): the file is
+            closed, cut back to the observations synced before, and left as
+            ``<path>.part``; the message names it and says why.
+        """
         with NETCDF_LOCK:
+            self._flush_or_fail()
+
+    def _flush_or_fail(self) -> None:
+        try:
             self._flush()
+        except (OSError, RuntimeError) as exc:
+            raise self._failed(exc) from None
+
+    def _failed(self, exc: BaseException) -> WriteError:
+        """Close after a failed write, keep the synced observations readable; the error to raise."""
+        self.closed = True
+        self._buffer.clear()
+        if self._nc is not None:
+            close_netcdf(self._nc, after_failure=True)
+        self._nc = None
+        release_after_failure(exc)
+        kept = _cut_records(self.part, self.n_written)
+        _, reason = os_reason(exc, self.part, self.part)
+        where = (
+            f"the {self.n_written} complete observation(s) written before are kept in {self.part}"
+            if kept
+            else f"{self.part} may be damaged"
+        )
+        return WriteError(f"writing {self.part} failed: {reason}; {where}", self.part, getattr(exc, "errno", None))
 
     def _flush(self) -> None:
         if self.closed:
@@ -275,9 +310,13 @@ class TrajectoryWriter:
                 if complete:
                     # same-size attribute value: the header does not grow, no data moves
                     self._nc.setncattr("flowseq_complete", np.int32(1))
-            finally:
-                self._nc.close()
-                self.closed = True
+            except (OSError, RuntimeError) as exc:
+                raise self._failed(exc) from None
+            failed = close_netcdf(self._nc)
+            self.closed = True
+            if failed is not None:
+                self._nc = None
+                raise self._failed(failed) from None
         if not complete:
             return self.part
         if self.path.exists() and not self.force:
@@ -290,6 +329,27 @@ class TrajectoryWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close(complete=exc_type is None)
+
+
+def _cut_records(part: Path, nrecs: int) -> bool:
+    """Set the record count of a classic NetCDF file to ``nrecs`` (the synced observations); True if it opens.
+
+    After a failed write the header may count records that were never
+    completed; the count is a 4-byte big-endian integer after the magic
+    number (CDF-1 and CDF-2), rewritten in place (the file does not grow).
+    """
+    import netCDF4
+
+    try:
+        with open(part, "r+b") as fh:
+            if fh.read(3) != b"CDF":
+                return False
+            fh.seek(4)
+            fh.write(int(nrecs).to_bytes(4, "big"))
+        netCDF4.Dataset(part, "r").close()
+    except (OSError, RuntimeError):
+        return False
+    return True
 
 
 def trajectory_dataset(
