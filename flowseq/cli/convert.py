@@ -26,11 +26,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Convert ``args.input`` to ``args.output``; a sequence becomes one file with a time dimension."""
     from ..grid import Grid
-    from ..io import write_field
+    from ..io import writable_kind, write_field
     from ..io.detect import BINARY_KINDS, suffix_kind
 
     out = Path(args.output)
     refuse_existing(out, args.force)
+    writable_kind(out)  # an unknown suffix is refused before the input is read
     dtype = "float32" if args.float32 else None
     if is_sequence(args.input):
         from ..sequence import convert_sequence

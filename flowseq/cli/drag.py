@@ -39,22 +39,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the forces on ``args.particles``: one file, or one per ``--time`` (``OUTPUT_0000``, ...)."""
-    from ..io.particles import read_particles, write_forces
+    from ..io.particles import check_forces_target, read_particles, write_forces
 
     out = Path(args.output)
     refuse_existing(out, args.force)
+    times = args.time or [None]
+    # every output and every time is checked before anything is written
+    paths = [out] if len(times) == 1 else [out.with_name(f"{out.stem}_{k:04d}{out.suffix}") for k in range(len(times))]
+    for path in paths:
+        check_forces_target(path, args.force)
     field = open_field(args.field, args)
     drag = drag_force(field, args)
     pos, vel, rad = read_particles(args.particles)
     if hasattr(field, "times") and not args.time:
         raise UserError(f"{args.field} is a transient sequence: give the time(s) with --time T")
-    times = args.time or [None]
-    if len(times) == 1:
-        write_forces(out, pos, drag.compute(pos, vel, rad, time=times[0]), time=times[0], force=args.force)
-    else:
-        for k, t in enumerate(times):
-            path = out.with_name(f"{out.stem}_{k:04d}{out.suffix}")
-            write_forces(path, pos, drag.compute(pos, vel, rad, time=t), time=t, force=args.force)
+    forces = [drag.compute(pos, vel, rad, time=t) for t in times]
+    for path, t, f in zip(paths, times, forces):
+        write_forces(path, pos, f, time=t, force=args.force)
+    if len(times) > 1:
         out = out.with_name(f"{out.stem}_NNNN{out.suffix}")
     print(f"wrote {out}: forces on {len(pos)} particles at {len(times)} time(s)")
     return 0

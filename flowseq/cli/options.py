@@ -197,9 +197,12 @@ def columns(spec: str | None) -> str | dict[str, str] | None:
 
 
 def refuse_existing(path: Path, force: bool) -> None:
-    """An existing output is refused unless ``--force`` was given."""
+    """An existing output is refused unless ``--force`` was given; so is a path that cannot be written."""
+    from ..io._atomic import check_writable
+
     if path.exists() and not force:
         raise UserError(f"{path} exists; pass --force to overwrite it")
+    check_writable(path, True)  # a missing folder, a path through a file, a name too long: before any work
 
 
 # -- opening the input -----------------------------------------------------------------
@@ -317,8 +320,11 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     except (UserError, FlowseqError) as exc:
         print(f"flowseq: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
-    except (FileNotFoundError, PermissionError, IsADirectoryError) as exc:
-        print(f"flowseq: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+    except OSError as exc:  # any refusal of the operating system: one line naming the path
+        from ..io._atomic import os_reason
+
+        path = exc.filename if exc.filename is not None else "?"
+        print(f"flowseq: error: {path}: {os_reason(exc, exc.filename)[1]}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("flowseq: interrupted", file=sys.stderr)

@@ -29,13 +29,13 @@ from numpy.typing import ArrayLike, DTypeLike
 from ..errors import FieldFileError, FlowseqError
 from ..field import DENSITY
 from ..grid import Grid
-from .detect import BINARY_KINDS, suffix_kind
+from .detect import BINARY_KINDS, CSV_SUFFIXES, HDF5_SUFFIXES, NETCDF_SUFFIXES
 from .detect import detect as file_kind
 
 if TYPE_CHECKING:
     from ..regions import Region
 
-__all__ = ["read_field", "write_field", "write_coords", "file_kind", "resolve_grid"]
+__all__ = ["read_field", "write_field", "write_coords", "writable_kind", "file_kind", "resolve_grid"]
 
 
 def resolve_grid(
@@ -180,16 +180,32 @@ def write_field(
     """
     from . import hdf5_, netcdf_, text
 
-    kind = suffix_kind(path)
+    kind = writable_kind(path)
     if kind == "netcdf":
         netcdf_.write_netcdf(ds, path, force=force, dtype=dtype)
     elif kind == "hdf5":
         hdf5_.write_hdf5(ds, path, force=force, dtype=dtype)
-    elif kind == "csv":
-        raise FlowseqError(f"cannot write {path}: CSV is an input format; write .txt, .nc or .h5")
     else:
         text.write_text(ds, path, force=force)
     return Path(path)
+
+
+#: the suffixes a field is written to, by format ("" is a name without a suffix: DEM text)
+WRITABLE_SUFFIXES = {"netcdf": NETCDF_SUFFIXES, "hdf5": HDF5_SUFFIXES, "text": (".txt", ".dat", "")}
+
+
+def writable_kind(path: str | os.PathLike) -> str:
+    """The format :func:`write_field` writes ``path`` in, by its suffix; an unknown suffix is an error listing them."""
+    suffix = Path(path).suffix.lower()
+    for kind, suffixes in WRITABLE_SUFFIXES.items():
+        if suffix in suffixes:
+            return kind
+    listed = "; ".join(
+        f"{name} ({', '.join(s or 'no suffix' for s in WRITABLE_SUFFIXES[kind])})"
+        for kind, name in (("netcdf", "NetCDF"), ("hdf5", "HDF5"), ("text", "DEM text"))
+    )
+    reading = " (CSV is an input format)" if suffix in CSV_SUFFIXES else ""
+    raise FlowseqError(f"cannot write {path}: unknown output suffix {suffix!r}{reading}; flowseq writes {listed}")
 
 
 def write_coords(grid: Grid, path: str | os.PathLike, *, force: bool = False) -> Path:

@@ -7,13 +7,12 @@ import os
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
 from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, ParticleInputError
-from ._atomic import atomic_output
+from ._atomic import atomic_output, check_writable, close_netcdf
 
-__all__ = ["read_particles", "write_forces", "PARTICLE_COLUMNS"]
+__all__ = ["read_particles", "write_forces", "check_forces_target", "FORCE_SUFFIXES", "PARTICLE_COLUMNS"]
 
 #: columns of a particle file, in the order :func:`read_particles` returns them
 PARTICLE_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
@@ -55,7 +54,7 @@ def read_particles(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.
         raise ParticleInputError(f"{path}: no such particle file")
     header = None
     header_line = 0
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             if line.strip():
                 header, header_line = line, lineno
@@ -100,7 +99,7 @@ def read_particles(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.
 def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: bool) -> None:
     """Find the first bad line of a particle file and raise an error naming it (error path only)."""
     ncol = len(names)
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             if lineno <= header_line or not line.strip():
                 continue
@@ -141,17 +140,14 @@ def write_forces(
 
     The file is written beside the target and renamed into place (atomic).
     """
-    p = Path(path)
+    p = check_forces_target(path, force)
     pos = np.asarray(positions, dtype=np.float64)
     f = np.asarray(forces, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3 or f.shape != pos.shape:
         raise FlowseqError(f"positions and forces must both have shape (N, 3), got {pos.shape} and {f.shape}")
-    suffix = p.suffix.lower()
-    if suffix not in (".csv", ".nc"):
-        raise FlowseqError(f"cannot write forces to {p}: the file name must end in .csv or .nc")
     columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "fx": f[:, 0], "fy": f[:, 1], "fz": f[:, 2]}
     with atomic_output(p, force=force) as tmp:
-        if suffix == ".csv":
+        if p.suffix.lower() == ".csv":
             import pandas as pd
 
             table = pd.DataFrame(columns)
@@ -159,15 +155,45 @@ def write_forces(
                 table.insert(0, "time", float(time))
             table.to_csv(tmp, index=False)
         else:
-            units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
-            ds = xr.Dataset(
-                {k: ("particle", v, {"long_name": f"particle {k}", "units": units[k]}) for k, v in columns.items()}
-            )
-            if time is not None:
-                ds = ds.assign_coords(time=float(time))
-            ds.attrs["title"] = "drag forces on particles (flowseq)"
-            from .netcdf_ import NETCDF_LOCK
-
-            with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
-                ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+            _write_forces_netcdf(tmp, columns, time)
     return p
+
+
+#: the suffixes :func:`write_forces` writes
+FORCE_SUFFIXES = (".csv", ".nc")
+
+
+def check_forces_target(path: str | os.PathLike, force: bool) -> Path:
+    """Refuse a forces file :func:`write_forces` cannot write (suffix, existing file, folder); the path."""
+    p = Path(path)
+    if p.suffix.lower() not in FORCE_SUFFIXES:
+        raise FlowseqError(f"cannot write forces to {p}: the file name must end in .csv or .nc")
+    return check_writable(p, force)
+
+
+def _write_forces_netcdf(tmp: Path, columns: dict[str, np.ndarray], time: float | None) -> None:
+    """The NetCDF forces file: ``x y z fx fy fz`` over ``particle`` (closed safely after a failed write)."""
+    import netCDF4
+
+    from .netcdf_ import NETCDF_LOCK
+
+    units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
+    with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
+        nc = netCDF4.Dataset(tmp, "w", format="NETCDF4")
+        try:
+            nc.createDimension("particle", len(columns["x"]))
+            for name, values in columns.items():
+                var = nc.createVariable(name, "f8", ("particle",), fill_value=False)
+                var.setncatts({"long_name": f"particle {name}", "units": units[name]})
+                if time is not None:
+                    var.setncattr("coordinates", "time")  # read back as a scalar coordinate, as xarray writes it
+                var[:] = values
+            if time is not None:
+                nc.createVariable("time", "f8", ())[...] = float(time)
+            nc.setncattr("title", "drag forces on particles (flowseq)")
+        except BaseException:
+            close_netcdf(nc)
+            raise
+        failed = close_netcdf(nc)
+    if failed is not None:
+        raise failed
