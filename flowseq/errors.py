@@ -59,10 +59,11 @@ class OutputExistsError(FlowseqError):
     """An output file exists and overwriting was not allowed."""
 
 
-class WriteError(FlowseqError):
+class WriteError(FlowseqError, OSError):
     """Writing an output failed (no space, file too large, read-only, bad path); names the file and why.
 
-    ``path`` is the file, ``errno`` the operating system's error number when known.
+    ``path`` is the file, ``errno`` the operating system's error number when known.  It is also an
+    ``OSError``, so ``except OSError`` still catches a failed write.
     """
 
     def __init__(self, message: str, path: object = None, errno: int | None = None):

@@ -73,6 +73,7 @@ def read_field(
     window: ArrayLike | Region | None = None,
     halo: int = 1,
     progress: bool = False,
+    missing: Literal["error", "fill"] = "error",
 ) -> xr.Dataset:
     """Read a field file of any supported format into a dataset (SPEC §2).
 
@@ -99,6 +100,11 @@ def read_field(
         Read only the cells covering the box ``lo..hi`` plus ``halo`` cells.
     progress : bool
         Show a progress bar while parsing large text files.
+    missing : "error" or "fill"
+        NetCDF/HDF5: cells marked missing (``_FillValue``, ``missing_value``,
+        outside ``valid_range``) are an error naming how many and the first
+        (default), or are filled from their face neighbours (``"fill"``, as
+        interpolate mode fills empty bins).  A fill number is never data.
     """
     from . import csv_, hdf5_, netcdf_, text
 
@@ -120,6 +126,7 @@ def read_field(
             grid=expected if isinstance(expected, Grid) else None,
             window=window if windowed else None,
             halo=halo,
+            missing=missing,
         )
     else:
         target = resolve_grid(grid, region, binsize)

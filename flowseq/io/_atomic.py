@@ -26,6 +26,7 @@ from pathlib import Path
 from ..errors import FlowseqError, OutputExistsError, WriteError
 
 __all__ = [
+    "GuardedFile",
     "atomic_output",
     "check_writable",
     "write_error",
@@ -173,33 +174,45 @@ def _temporary(path: Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike, *, force: bool = False) -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike, *, force: bool = False, translate: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
     If the body raises (or the process is interrupted) the temporary file is
     removed and ``path`` is left as it was, so no truncated output is ever
-    seen.  An ``OSError`` or a library ``RuntimeError`` (netCDF-C, HDF5)
-    raised while writing becomes a :class:`~flowseq.errors.WriteError`
-    naming ``path`` and the reason.
+    seen.  With ``translate`` (the body only writes) an ``OSError`` or a
+    library ``RuntimeError`` (netCDF-C, HDF5) raised in it becomes a
+    :class:`~flowseq.errors.WriteError` naming ``path`` and the reason; a
+    writer whose body runs user code (:class:`~flowseq.io.writer.FrameWriter`)
+    passes False and translates its own library calls.  Creating the
+    temporary file and renaming it are always translated.
     """
     path = check_writable(path, force)
     tmp_path = _temporary(path)
     try:
         try:
             yield tmp_path
-            if path.exists() and not force:
-                raise OutputExistsError(f"{path} appeared while writing; pass force=True to overwrite it")
-            os.replace(tmp_path, path)
+        except WriteError:
+            raise
         except (OSError, RuntimeError) as exc:
             other = getattr(exc, "filename", None)
-            if other is not None and Path(other) not in (tmp_path, path):
-                raise  # an error about another file (an input read while writing): not ours to rename
-            error = write_error(path, exc, probe=tmp_path)
-            release_after_failure(exc)
-            raise error from None
+            if not translate or (other is not None and Path(other) not in (tmp_path, path)):
+                raise  # the caller's own error, or one about another file (an input read while writing)
+            raise _failed(path, exc, tmp_path) from None
+        if path.exists() and not force:
+            raise OutputExistsError(f"{path} appeared while writing; pass force=True to overwrite it")
+        try:
+            os.replace(tmp_path, path)
+        except OSError as exc:
+            raise _failed(path, exc, tmp_path) from None
     finally:
         with contextlib.suppress(OSError):
             tmp_path.unlink(missing_ok=True)
+
+
+def _failed(path: Path, exc: BaseException, tmp_path: Path) -> WriteError:
+    error = write_error(path, exc, probe=tmp_path)
+    release_after_failure(exc)
+    return error
 
 
 def close_netcdf(nc, *, after_failure: bool = False) -> BaseException | None:
@@ -256,7 +269,66 @@ def release_after_failure(exc: BaseException) -> None:
     The frames of ``exc``'s traceback are cleared and the objects collected
     now, not later at a random place.
     """
-    with contextlib.suppress(Exception):
-        traceback.clear_frames(exc.__traceback__)
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:  # the error and the ones it was raised from
+        seen.add(id(exc))
+        with contextlib.suppress(Exception):
+            traceback.clear_frames(exc.__traceback__)
+        exc = exc.__cause__ or exc.__context__
     with quiet_teardown():
         gc.collect()
+
+
+class GuardedFile:
+    """A binary file for a library's file-object driver (h5py) that never lets a write failure reach it.
+
+    The first ``OSError`` of a write, truncate or flush is kept in
+    :attr:`error` and every later write is dropped while the library is told
+    it succeeded, so the library's state stays sound and it closes cleanly
+    (HDF5 otherwise crashes at exit on a file whose flush failed).  The
+    writer checks :meth:`raise_error` after each of its calls.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.error: OSError | None = None
+        self._fh = open(self.path, "r+b", buffering=0)
+
+    def _guard(self, call, *args, default=None):
+        if self.error is None:
+            try:
+                return call(*args)
+            except OSError as exc:
+                self.error = exc
+        return default
+
+    def write(self, data) -> int:
+        n = memoryview(data).nbytes
+        written = self._guard(self._fh.write, data, default=n)
+        return n if written is None else written
+
+    def truncate(self, size: int | None = None) -> int:
+        return self._guard(self._fh.truncate, size, default=size)
+
+    def flush(self) -> None:
+        self._guard(self._fh.flush)
+
+    def read(self, n: int = -1) -> bytes:
+        return self._fh.read(n)
+
+    def readinto(self, buffer) -> int:
+        return self._fh.readinto(buffer)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._fh.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._fh.tell()
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def raise_error(self) -> None:
+        """Raise the write failure seen so far, if any."""
+        if self.error is not None:
+            raise self.error

@@ -103,6 +103,7 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
         "columns",
         "window",
         "halo",
+        "missing",
         "periodic",
         "period",
         "extrapolation",
@@ -123,6 +124,7 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
         columns: Mapping[str, str] | Literal["paraview", "fluent", "auto"] | None = None,
         window: ArrayLike | Region | None = None,
         halo: int = 1,
+        missing: Literal["error", "fill"] = "error",
         periodic: bool = False,
         period: float | None = None,
         extrapolation: Extrapolation = "error",
@@ -161,7 +163,7 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
             expected = (
                 resolve_grid(grid, region, binsize) if any(v is not None for v in (grid, region, binsize)) else None
             )
-            src = open_frames(path, window, halo)
+            src = open_frames(path, window, halo, missing=missing)
             try:
                 src.check_grid(expected)
                 ds = src.to_dataset()
@@ -180,6 +182,7 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
                 columns=columns,
                 window=window,
                 halo=halo,
+                missing=missing,
             )
         if drop_variables is not None:
             names = [drop_variables] if isinstance(drop_variables, str) else list(drop_variables)

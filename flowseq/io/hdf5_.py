@@ -29,7 +29,8 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike, DTypeLike
 
-from ._atomic import quiet_teardown
+from ._atomic import GuardedFile
+from ._missing import MISSING_ATTRS, MissingPolicy, mask_missing, missing_markers
 from .detect import sniff_magic
 from .reader import FrameSource
 from .schema import COORDINATE_NAMES, Header
@@ -141,6 +142,7 @@ class HDF5FrameSource(FrameSource):
                     dims.setdefault(ax, int(n))
         variables = {}
         self._packing = {}
+        self._markers = {}
         for name, obj in f.items():
             if not isinstance(obj, h5py.Dataset) or name in COORDINATE_NAMES:
                 continue
@@ -148,6 +150,8 @@ class HDF5FrameSource(FrameSource):
                 dims.setdefault(name, obj.shape[0] if obj.ndim else 0)
                 continue
             vattrs = _user_attrs(obj.attrs)
+            markers = {k: _attr_value(obj.attrs[k]) for k in MISSING_ATTRS if k in obj.attrs}
+            self._markers[name] = missing_markers(markers, f"{self.path} variable {name!r}")
             dtype = obj.dtype
             scale = obj.attrs.get("scale_factor")
             offset = obj.attrs.get("add_offset")
@@ -161,7 +165,7 @@ class HDF5FrameSource(FrameSource):
         return Header(dims=dims, coords=coords, coord_attrs=coord_attrs, attrs=attrs, variables=variables)
 
     def _read_raw(self, f, name: str, key: tuple) -> np.ndarray:
-        arr = f[name][key]
+        arr = mask_missing(f[name][key], self._markers.get(name))  # before unpacking: markers are stored values
         if name in self._packing:
             scale, offset = self._packing[name]
             arr = arr * scale + offset
@@ -169,7 +173,12 @@ class HDF5FrameSource(FrameSource):
 
 
 def open_frames(
-    path: str | os.PathLike, window: ArrayLike | Region | None = None, halo: int = 1, *, keep_open: bool = True
+    path: str | os.PathLike,
+    window: ArrayLike | Region | None = None,
+    halo: int = 1,
+    *,
+    keep_open: bool = True,
+    missing: MissingPolicy = "error",
 ) -> FrameSource:
     """Open an HDF5 field file for frame-by-frame reading; see :func:`flowseq.io.reader.open_frames`.
 
@@ -179,8 +188,8 @@ def open_frames(
     if sniff_magic(path) == "netcdf":
         from . import netcdf_
 
-        return netcdf_.open_frames(path, window, halo, keep_open=keep_open)
-    return HDF5FrameSource(path, window=window, halo=halo, keep_open=keep_open)
+        return netcdf_.open_frames(path, window, halo, keep_open=keep_open, missing=missing)
+    return HDF5FrameSource(path, window=window, halo=halo, keep_open=keep_open, missing=missing)
 
 
 def read_hdf5(
@@ -190,6 +199,7 @@ def read_hdf5(
     halo: int = 1,
     dtype: DTypeLike | None = None,
     grid: Grid | None = None,
+    missing: MissingPolicy = "error",
 ) -> xr.Dataset:
     """Read an HDF5 field file into an in-memory dataset (SPEC §2).
 
@@ -207,6 +217,9 @@ def read_hdf5(
     grid : Grid, optional
         The grid the caller expects; the file's own (whole) grid must agree
         with it (``Grid.isclose``), else :class:`FieldFileError`.
+    missing : "error" or "fill"
+        Missing cells (``_FillValue``, ``missing_value``, ``valid_range``):
+        an error naming them (default), or filled from their neighbours.
 
     Returns
     -------
@@ -219,7 +232,7 @@ def read_hdf5(
         The file cannot be read, is not a flowseq field, has grid attributes
         that disagree with its coordinates, or holds a non-finite value.
     """
-    with open_frames(path, window, halo) as src:
+    with open_frames(path, window, halo, missing=missing) as src:
         src.check_grid(grid)
         return src.load(dtype=dtype)
 
@@ -232,7 +245,9 @@ class FrameWriter(_FrameWriterBase):
     def _create(self, tmp: Path) -> None:
         import h5py
 
-        f = h5py.File(tmp, "w")
+        # HDF5 writes through a guard: a failed write (disk full) never leaves HDF5 in a state it crashes on
+        self._guard = GuardedFile(tmp)
+        f = h5py.File(self._guard, "w")
         self._file = f
         try:
             lead: tuple[str, ...] = ()
@@ -277,15 +292,17 @@ class FrameWriter(_FrameWriterBase):
                     d.dims[i].label = dim
                 _set_attrs(d, self.var_attrs[name])
             _set_attrs(f, self.attrs)
+            self._guard.raise_error()
         except BaseException:
-            with quiet_teardown(), contextlib.suppress(Exception):
+            with contextlib.suppress(Exception):
                 f.close()
+            self._guard.close()
             self._file = None
             raise
 
     def _write_frame(self, k: int, time, arrays: dict[str, np.ndarray]) -> None:
-        with quiet_teardown():  # a failed write: the dataset objects' teardown fails too, quietly
-            self._write_arrays(k, time, arrays)
+        self._write_arrays(k, time, arrays)
+        self._guard.raise_error()
 
     def _write_arrays(self, k: int, time, arrays: dict[str, np.ndarray]) -> None:
         f = self._file
@@ -303,9 +320,13 @@ class FrameWriter(_FrameWriterBase):
 
     def _finish(self) -> None:
         f, self._file = self._file, None
-        if f is not None:
-            with quiet_teardown():
-                f.close()
+        if f is None:
+            return
+        try:
+            f.close()
+        finally:
+            self._guard.close()
+        self._guard.raise_error()
 
 
 def _set_attrs(obj, attrs: dict) -> None:

@@ -27,6 +27,7 @@ import xarray as xr
 from numpy.typing import ArrayLike, DTypeLike
 
 from ._atomic import close_netcdf
+from ._missing import MissingPolicy
 from .detect import sniff_magic
 from .reader import FrameSource
 from .schema import COORDINATE_NAMES, Header
@@ -75,7 +76,9 @@ class NetCDFFrameSource(FrameSource):
         import netCDF4
 
         nc = netCDF4.Dataset(self.path, "r")
-        nc.set_auto_mask(False)
+        # cells marked missing (_FillValue, missing_value, valid_range, unwritten) come back masked
+        nc.set_auto_mask(True)
+        nc.set_always_mask(False)
         for var in nc.variables.values():
             if var.ndim >= 3:
                 # no chunk cache: a frame is read once, and a chunk that fits the
@@ -114,7 +117,12 @@ class NetCDFFrameSource(FrameSource):
 
 
 def open_frames(
-    path: str | os.PathLike, window: ArrayLike | Region | None = None, halo: int = 1, *, keep_open: bool = True
+    path: str | os.PathLike,
+    window: ArrayLike | Region | None = None,
+    halo: int = 1,
+    *,
+    keep_open: bool = True,
+    missing: MissingPolicy = "error",
 ) -> FrameSource:
     """Open a NetCDF field file for frame-by-frame reading; see :func:`flowseq.io.reader.open_frames`.
 
@@ -124,8 +132,8 @@ def open_frames(
     if _is_plain_hdf5(path):
         from . import hdf5_
 
-        return hdf5_.open_frames(path, window, halo, keep_open=keep_open)
-    return NetCDFFrameSource(path, window=window, halo=halo, keep_open=keep_open)
+        return hdf5_.open_frames(path, window, halo, keep_open=keep_open, missing=missing)
+    return NetCDFFrameSource(path, window=window, halo=halo, keep_open=keep_open, missing=missing)
 
 
 def read_netcdf(
@@ -135,6 +143,7 @@ def read_netcdf(
     halo: int = 1,
     dtype: DTypeLike | None = None,
     grid: Grid | None = None,
+    missing: MissingPolicy = "error",
 ) -> xr.Dataset:
     """Read a NetCDF field file into an in-memory dataset (SPEC §2).
 
@@ -153,6 +162,9 @@ def read_netcdf(
     grid : Grid, optional
         The grid the caller expects; the file's own (whole) grid must agree
         with it (``Grid.isclose``), else :class:`FieldFileError`.
+    missing : "error" or "fill"
+        Missing cells (``_FillValue``, ``missing_value``, ``valid_range``):
+        an error naming them (default), or filled from their neighbours.
 
     Returns
     -------
@@ -166,7 +178,7 @@ def read_netcdf(
         dimensions, no field variables), has grid attributes that disagree
         with its coordinates, or holds a value that is not finite.
     """
-    with open_frames(path, window, halo) as src:
+    with open_frames(path, window, halo, missing=missing) as src:
         src.check_grid(grid)
         return src.load(dtype=dtype)
 

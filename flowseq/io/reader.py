@@ -25,10 +25,11 @@ from numpy.typing import ArrayLike, DTypeLike
 from xarray.backends.common import BackendArray
 from xarray.core import indexing
 
-from ..errors import FieldError, FieldFileError, FlowseqError, SequenceError
+from ..errors import FieldError, FieldFileError, FlowseqError, SequenceError, check_option
 from ..field import COMPONENTS, SPATIAL_DIMS, make_field
 from ..grid import Grid
 from ..source import check_values
+from ._missing import MissingPolicy, resolve_missing
 from .schema import CANONICAL_DIMS, Header, VariableInfo, interpret_header
 
 if TYPE_CHECKING:
@@ -38,7 +39,12 @@ __all__ = ["FrameSource", "open_frames"]
 
 
 def open_frames(
-    path: str | os.PathLike, window: ArrayLike | Region | None = None, halo: int = 1, *, keep_open: bool = True
+    path: str | os.PathLike,
+    window: ArrayLike | Region | None = None,
+    halo: int = 1,
+    *,
+    keep_open: bool = True,
+    missing: MissingPolicy = "error",
 ) -> FrameSource:
     """Open a NetCDF or HDF5 field file for frame-by-frame reading (header only).
 
@@ -57,6 +63,10 @@ def open_frames(
     keep_open : bool
         Keep the file open between reads (default, faster); False reopens it
         for every read (for many files open at once).
+    missing : "error" or "fill"
+        Cells the file marks missing (``_FillValue``, ``missing_value``,
+        outside ``valid_range``): an error naming how many and the first
+        (default), or filled from their face neighbours (:mod:`flowseq.io._missing`).
 
     Raises
     ------
@@ -71,9 +81,9 @@ def open_frames(
         raise FieldFileError("no such file", p)
     kind = detect(p)
     if kind == "hdf5":
-        return hdf5_.open_frames(p, window, halo, keep_open=keep_open)
+        return hdf5_.open_frames(p, window, halo, keep_open=keep_open, missing=missing)
     if kind == "netcdf":
-        return netcdf_.open_frames(p, window, halo, keep_open=keep_open)
+        return netcdf_.open_frames(p, window, halo, keep_open=keep_open, missing=missing)
     raise FieldFileError("is not a NetCDF or HDF5 file (frame-by-frame reading needs one of those)", p)
 
 
@@ -119,8 +129,10 @@ class FrameSource:
         window: ArrayLike | Region | None = None,
         halo: int = 1,
         keep_open: bool = True,
+        missing: MissingPolicy = "error",
     ) -> None:
         self.path = Path(path)
+        self.missing: MissingPolicy = check_option("missing", missing, MissingPolicy)
         self._keep_open = bool(keep_open)
         self._handle = None
         self._closed = False
@@ -274,42 +286,58 @@ class FrameSource:
         finally:
             if temporary:
                 self._close_handle(handle)
-        arr = np.asarray(arr)
+        mask = np.ma.getmaskarray(arr) if np.ma.isMaskedArray(arr) and np.ma.is_masked(arr) else None
+        arr = np.asarray(np.ma.getdata(arr))
         kept = [d for d in lay.file_dims if not isinstance(canon[d], (int, np.integer))]
         order = [d for d in CANONICAL_DIMS if d in kept]
         if kept != order:
             arr = arr.transpose([kept.index(d) for d in order])
+            mask = None if mask is None else mask.transpose([kept.index(d) for d in order])
         arr = np.asarray(arr, dtype=lay.dtype, order="C")  # (ascontiguousarray would make 0-d 1-d)
-        self._check_values(name, arr, canon, order)
+        shape, starts, frames = self._block_geometry(arr, canon, order)
+        if mask is not None:
+            resolve_missing(
+                arr.reshape(shape),
+                np.asarray(mask).reshape(shape),
+                self.missing,
+                path=self.path,
+                name=name,
+                frames=frames,
+                starts=starts,
+                grid=self.file_grid,
+            )
+        self._check_values(name, arr.reshape(shape), starts, frames)
         if not lay.has_time and isinstance(tkey, slice) and self.times is not None:
             nsel = len(range(*tkey.indices(self.times.size)))
             arr = np.ascontiguousarray(np.broadcast_to(arr[None], (nsel,) + arr.shape))
         return arr
 
-    def _check_values(self, name: str, arr: np.ndarray, canon: dict, order: list) -> None:
-        """:func:`flowseq.source.check_values` on a block read, frame by frame, naming the frame and offset."""
-        # every spatial axis back (length 1 where an index dropped it), frames first
-        shape = []
-        for d in CANONICAL_DIMS:
+    def _block_geometry(self, arr: np.ndarray, canon: dict, order: list):
+        """A block's shape with frames first and every spatial axis, its first cell, its frames ``(k, time)``."""
+        tkey = canon.get("time")
+        if tkey is None:
+            frames = [(0, None)]
+        elif isinstance(tkey, (int, np.integer)):
+            frames = [(int(tkey), float(self.times[tkey]))]
+        else:
+            frames = [(k, float(self.times[k])) for k in range(*tkey.indices(self.times.size))]
+        shape = [len(frames)]
+        for d in CANONICAL_DIMS[1:]:
             if d in order:
                 shape.append(arr.shape[order.index(d)])
             elif d in SPATIAL_DIMS:
                 shape.append(1)
-        full = arr.reshape(shape)
         starts = tuple(
-            k if isinstance(k, (int, np.integer)) else (k.start or 0) for k in (canon[d] for d in SPATIAL_DIMS)
+            int(k) if isinstance(k, (int, np.integer)) else int(k.start or 0) for k in (canon[d] for d in SPATIAL_DIMS)
         )
-        block = f", cells counted from {tuple(int(s) for s in starts)}" if any(starts) else ""
-        tkey = canon.get("time")
-        if tkey is None:
-            check_values({name: full}, f"{self.path}{block}", error=FieldFileError)
-            return
-        frames = [int(tkey)] if isinstance(tkey, (int, np.integer)) else range(*tkey.indices(self.times.size))
-        views = [full] if isinstance(tkey, (int, np.integer)) else full
-        for k, view in zip(frames, views):
-            check_values(
-                {name: view}, f"{self.path}, frame {k} (time {self.times[k]:.9g}){block}", error=FieldFileError
-            )
+        return tuple(shape), starts, frames
+
+    def _check_values(self, name: str, full: np.ndarray, starts: tuple, frames: list) -> None:
+        """:func:`flowseq.source.check_values` on a block read, frame by frame, naming the frame and offset."""
+        block = f", cells counted from {starts}" if any(starts) else ""
+        for (k, time), view in zip(frames, full):
+            frame = "" if time is None else f", frame {k} (time {time:.9g})"
+            check_values({name: view}, f"{self.path}{frame}{block}", error=FieldFileError)
 
     # -- public ------------------------------------------------------------
     def read_frame(self, i: int = 0, names: Iterable[str] | str | None = None) -> dict[str, np.ndarray]:

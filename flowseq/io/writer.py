@@ -10,6 +10,7 @@ time.  The file appears only when writing ended without an error
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -26,7 +27,7 @@ from ..errors import FieldError, FlowseqError, SequenceError
 from ..field import LONG_NAMES, SPATIAL_DIMS
 from ..grid import Grid
 from ..source import check_values
-from ._atomic import atomic_output, check_writable
+from ._atomic import atomic_output, check_writable, release_after_failure, write_error
 from .schema import CANONICAL_DIMS, COORDINATE_NAMES, STORAGE_DTYPES, clean_attrs
 
 __all__ = ["FrameWriter", "open_frame_writer", "write_dataset", "check_storage_dtype"]
@@ -157,6 +158,7 @@ class FrameWriter:
         self.count = 0
         self._last_time: float | None = None
         self._atomic = None
+        self._atomic_tmp: Path | None = None
         self._used = False
         self._file = None
         self._lock = threading.RLock()
@@ -180,14 +182,25 @@ class FrameWriter:
         if self._used:
             raise FlowseqError(f"{self.path}: a FrameWriter writes one file once; make a new one")
         self._used = True
-        self._atomic = atomic_output(self.path, force=self.force)
-        tmp = self._atomic.__enter__()
+        self._atomic = atomic_output(self.path, force=self.force, translate=False)
+        tmp = self._atomic_tmp = self._atomic.__enter__()
         try:
-            self._create(tmp)
+            with self._library_call():
+                self._create(tmp)
         except BaseException:
             self._atomic.__exit__(*sys.exc_info())
             raise
         return self
+
+    @contextlib.contextmanager
+    def _library_call(self):
+        """A failed write of the library (no space, file too large, ...) as one WriteError naming the file."""
+        try:
+            yield
+        except (OSError, RuntimeError) as exc:
+            if isinstance(exc, FlowseqError):
+                raise
+            raise write_error(self.path, exc, probe=self._atomic_tmp) from None
 
     def write(self, time: float | None, arrays: Mapping[str, np.ndarray]) -> None:
         """Append one frame.
@@ -217,7 +230,7 @@ class FrameWriter:
                 + (f"; unexpected {', '.join(extra)}" if extra else "")
             )
         prepared = {name: self._prepare(k, name, ncomp, arrays[name]) for name, ncomp in self.variables.items()}
-        with self._lock:
+        with self._lock, self._library_call():
             self._write_frame(k, t, prepared)
         self.count = k + 1
         self._last_time = t
@@ -270,11 +283,15 @@ class FrameWriter:
     def __exit__(self, etype, exc, tb):
         atomic, self._atomic = self._atomic, None
         try:
-            self._finish()
+            with self._library_call():
+                self._finish()
         except BaseException as finish_error:
             if etype is None:
+                release_after_failure(finish_error)
                 atomic.__exit__(type(finish_error), finish_error, finish_error.__traceback__)
                 raise
+        if exc is not None:
+            release_after_failure(exc)  # the file is closed: let its library objects go now, quietly
         if etype is None and self.count == 0:
             err = SequenceError(f"{self.path}: no frame was written; the file was not written")
             atomic.__exit__(SequenceError, err, None)
