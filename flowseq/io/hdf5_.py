@@ -33,7 +33,7 @@ from ._atomic import GuardedFile
 from ._missing import MISSING_ATTRS, MissingPolicy, mask_missing, missing_markers
 from .detect import sniff_magic
 from .reader import FrameSource
-from .schema import COORDINATE_NAMES, Header
+from .schema import COORDINATE_NAMES, Header, number_attr
 from .writer import FrameWriter as _FrameWriterBase
 from .writer import write_dataset
 
@@ -157,8 +157,8 @@ class HDF5FrameSource(FrameSource):
             offset = obj.attrs.get("add_offset")
             if scale is not None or offset is not None:
                 self._packing[name] = (
-                    1.0 if scale is None else float(np.asarray(scale).reshape(-1)[0]),
-                    0.0 if offset is None else float(np.asarray(offset).reshape(-1)[0]),
+                    1.0 if scale is None else number_attr(self.path, "scale_factor", scale, where=name),
+                    0.0 if offset is None else number_attr(self.path, "add_offset", offset, where=name),
                 )
                 dtype = np.dtype(np.float64)
             variables[name] = (_dim_names(obj), dtype, vattrs, tuple(obj.shape))

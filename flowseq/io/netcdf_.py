@@ -30,7 +30,7 @@ from ._atomic import close_netcdf
 from ._missing import MissingPolicy
 from .detect import sniff_magic
 from .reader import FrameSource
-from .schema import COORDINATE_NAMES, Header
+from .schema import COORDINATE_NAMES, Header, number_attr
 from .writer import FrameWriter as _FrameWriterBase
 from .writer import write_dataset
 
@@ -105,6 +105,9 @@ class NetCDFFrameSource(FrameSource):
                 continue
             if name in COORDINATE_NAMES:
                 continue
+            for key in ("scale_factor", "add_offset"):
+                if key in var.ncattrs():
+                    number_attr(self.path, key, var.getncattr(key), where=name)
             dtype = var.dtype if isinstance(var.dtype, np.dtype) else np.dtype(object)
             if "scale_factor" in var.ncattrs() or "add_offset" in var.ncattrs():
                 dtype = np.dtype(np.float64)

@@ -39,6 +39,8 @@ __all__ = [
     "Header",
     "clean_attrs",
     "interpret_header",
+    "check_attributes",
+    "number_attr",
 ]
 
 #: names reserved for the coordinates of a field file
@@ -134,6 +136,42 @@ def clean_attrs(attrs: Mapping | None, where: str) -> dict:
     return out
 
 
+def number_attr(path, key: str, value, *, where: str = "", size: int | None = None, positive: bool = False):
+    """An attribute flowseq reads as numbers, checked: finite floats (one, or ``size``); the value.
+
+    Raises
+    ------
+    FieldFileError
+        Naming ``path`` and the attribute (``where`` names its variable).
+    """
+    owner = f" of variable {where!r}" if where else ""
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise FieldFileError(f"attribute {key!r}{owner} = {value!r} is not a number", path) from None
+    want = 1 if size is None else size
+    if arr.size != want:
+        raise FieldFileError(f"attribute {key!r}{owner} = {value!r} must hold {want} number(s), not {arr.size}", path)
+    if not np.isfinite(arr).all() or (positive and not (arr > 0).all()):
+        need = "finite numbers > 0" if positive else "finite numbers"
+        raise FieldFileError(f"attribute {key!r}{owner} = {value!r} must be {need}", path)
+    return float(arr[0]) if size is None else arr
+
+
+def check_attributes(path, header: Header) -> None:
+    """Every attribute flowseq reads from a file, checked; a bad one is a FieldFileError naming it."""
+    attrs = header.attrs
+    if "period" in attrs:
+        number_attr(path, "period", attrs["period"], positive=True)
+    for key in GRID_ATTRS:
+        if key in attrs:
+            number_attr(path, key, attrs[key], size=3, positive=key == "grid_shape")
+    for name, (_, _, vattrs, _) in header.variables.items():
+        units = vattrs.get("units")
+        if units is not None and not isinstance(units, str):
+            raise FieldFileError(f"attribute 'units' of variable {name!r} = {units!r} is not a string", path)
+
+
 # -- header -> data model -----------------------------------------------------
 
 
@@ -180,6 +218,7 @@ def interpret_header(
         Naming ``path``, for a file that is not a flowseq field or whose grid
         attributes disagree with its coordinates.
     """
+    check_attributes(path, header)
     dims = header.dims
     missing = [d for d in SPATIAL_DIMS if d not in dims]
     if missing:
