@@ -32,6 +32,7 @@ __all__ = [
     "read_sequence_file",
     "parse_sequence",
     "looks_like_sequence_file",
+    "check_density_column",
 ]
 
 COMMENT = "#"
@@ -123,7 +124,8 @@ def parse_sequence(
     base = Path(base) if base is not None else path.parent
     index = SequenceIndex(path=path)
     prev: SequenceEntry | None = None
-    for lineno, raw in enumerate(text.splitlines(), start=1):
+    # a byte-order mark is not part of the first line; splitlines takes CRLF line ends
+    for lineno, raw in enumerate(text.removeprefix("\ufeff").splitlines(), start=1):
         toks = _tokens(raw, path, lineno)
         if not toks:
             continue
@@ -173,11 +175,29 @@ def parse_sequence(
     return index
 
 
+def check_density_column(index: SequenceIndex) -> None:
+    """Refuse an index that names a density file for some frames only (the others would have no density).
+
+    Called when a sequence is opened: the error names the frames that lack one (time, line).
+    """
+    lacking = [(k, e) for k, e in enumerate(index.entries) if e.rho_path is None]
+    if not lacking or len(lacking) == len(index.entries):
+        return
+    having = next(e for e in index.entries if e.rho_path is not None)
+    listed = ", ".join(f"frame {k} (time {e.time:g}, line {e.line})" for k, e in lacking[:5])
+    more = f" and {len(lacking) - 5} more" if len(lacking) > 5 else ""
+    raise SequenceError(
+        f"{index.path}:{lacking[0][1].line}: a density file is named on some lines (first line {having.line}) "
+        f"but not for {listed}{more}; a variable must be in every frame: name a density file on every line, "
+        "or on none"
+    )
+
+
 def read_sequence_file(path: str | os.PathLike, *, check_files: bool = True) -> SequenceIndex:
     """Read and parse a sequence file (see :func:`parse_sequence`)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="strict")
+        text = path.read_text(encoding="utf-8-sig", errors="strict")
     except FileNotFoundError:
         raise SequenceError(f"{path}: no such sequence file") from None
     except UnicodeDecodeError:

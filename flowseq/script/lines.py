@@ -120,7 +120,7 @@ def commands(text: str, name: str) -> Iterator[tuple[list[str], Source]]:
     ScriptError
         A quote is not closed, or the last line ends in ``&``.
     """
-    lines = text.splitlines()
+    lines = text.removeprefix("\ufeff").splitlines()  # a byte-order mark is not part of the first line
     pending: list[str] | None = None
     start = 0
     texts: list[str] = []

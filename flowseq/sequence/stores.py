@@ -222,7 +222,9 @@ class ListStore(Store):
         halo: int = 1,
     ) -> None:
         from ..io import resolve_grid
+        from ..seqfile import check_density_column
 
+        check_density_column(index)  # a variable in some frames only: refused now, from the index alone
         self.index = index
         self.source = str(index.path)
         self.times = np.array(index.times, dtype=np.float64)
