@@ -112,6 +112,16 @@ def _contiguous(arrays: Mapping[str, np.ndarray]) -> Frame:
     return out
 
 
+def _same_kind(exc: BaseException, message: str) -> FlowseqError:
+    """An error of ``exc``'s flowseq class (a SequenceError for an OSError) with ``message``."""
+    if isinstance(exc, FlowseqError) and not isinstance(exc, OSError):
+        try:
+            return type(exc)(message)
+        except Exception:
+            pass
+    return SequenceError(message)
+
+
 def _file_period(attrs: Mapping) -> float | None:
     p = attrs.get("period")
     return None if p is None else float(np.asarray(p).ravel()[0])
@@ -383,9 +393,15 @@ class ListStore(Store):
         if i == 0 and self._first is not None:
             arrays, self._first = self._first, None
             return arrays
-        g, arrays = self._read(i)
-        ref = self.grid
         e = self.index.entries[i]
+        try:
+            g, arrays = self._read(i)
+        except (FlowseqError, OSError) as exc:  # deleted, truncated or replaced since the sequence was opened
+            if str(self.index.path) in str(exc) and f"frame {i} " in str(exc):
+                raise  # already says where
+            message = f"{self.index.where(i)}: frame {i} (time {e.time:g}, {e.u_path}) cannot be read: {exc}"
+            raise _same_kind(exc, message) from exc
+        ref = self.grid
         if not g.isclose(ref):
             raise SequenceError(
                 f"{self.index.where(i)}: frame {i} (t={e.time:g}, {e.u_path}) is on the grid {g}, but the "
