@@ -24,6 +24,8 @@ __all__ = [
     "COMPONENTS",
     "make_field",
     "group_columns",
+    "check_variable_names",
+    "RESERVED_NAMES",
     "field_grid",
     "vector_names",
     "scalar_names",
@@ -40,6 +42,9 @@ LONG_NAMES = {
     DENSITY: "fluid density",
 }
 
+#: names the data model takes for itself: a variable cannot have one
+RESERVED_NAMES = ("x", "y", "z", "time", "component")
+
 #: the DEM format's component columns of the velocity
 _VELOCITY_COLUMNS = ("U_x", "U_y", "U_z")
 
@@ -54,6 +59,12 @@ def group_columns(names: Sequence[str]) -> list[tuple[str, list[int]]]:
     out: list[tuple[str, list[int]]] = []
     i = 0
     names = list(names)
+    for k, n in enumerate(names):
+        if n in names[:k]:
+            raise FieldError(
+                f"column {n!r} appears twice (value columns {names.index(n) + 1} and {k + 1} after x y z); "
+                "each component is given once"
+            )
     while i < len(names):
         n = names[i]
         if n.endswith("_x") and i + 2 < len(names):
@@ -66,12 +77,33 @@ def group_columns(names: Sequence[str]) -> list[tuple[str, list[int]]]:
                 continue
         out.append((n, [i]))
         i += 1
-    seen: set[str] = set()
-    for name, _ in out:
-        if name in seen:
-            raise FieldError(f"variable {name!r} appears twice among the columns {names}")
-        seen.add(name)
+    check_variable_names([(name, [names[c] for c in cols]) for name, cols in out])
     return out
+
+
+def check_variable_names(variables: Sequence[tuple[str, Sequence[str]]]) -> None:
+    """Refuse variable names that collide: with a coordinate or the data model's names, or with each other.
+
+    ``variables`` is ``[(name, [the columns it is read from]), ...]``.
+
+    Raises
+    ------
+    FieldError
+        Naming the clash and the columns (the readers add the file and header line).
+    """
+    seen: dict[str, Sequence[str]] = {}
+    for name, cols in variables:
+        where = " ".join(cols)
+        if name in RESERVED_NAMES:
+            raise FieldError(
+                f"column(s) {where!r} would make a variable {name!r}, a name the field's coordinates take "
+                f"({', '.join(RESERVED_NAMES)}); rename the column(s)"
+            )
+        if name in seen:
+            raise FieldError(
+                f"variable {name!r} appears twice among the columns: from {' '.join(seen[name])!r} and from {where!r}"
+            )
+        seen[name] = cols
 
 
 def make_field(

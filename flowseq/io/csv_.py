@@ -39,7 +39,8 @@ from typing import Literal
 
 import xarray as xr
 
-from ..errors import FieldFileError, FlowseqError
+from ..errors import FieldError, FieldFileError, FlowseqError
+from ..field import check_variable_names
 from ..grid import Grid
 from ._parse import RowReader, read_first_line
 from .text import COMPONENT_SUFFIXES, read_points
@@ -290,6 +291,10 @@ def read_csv(
     if dup:
         raise FieldFileError(f"column {dup[0]!r} appears more than once in the header", path, line_no)
     keys, layout = _layout(mapping)
+    try:
+        check_variable_names([(name, [name]) for name, *_ in layout])
+    except FieldError as exc:
+        raise FieldFileError(f"{exc}; check columns=", path, line_no) from None
     out_col = {mapping[c]: a for a, c in enumerate(_COORDS)}
     for i, k in enumerate(keys):
         out_col[mapping[k]] = 3 + i

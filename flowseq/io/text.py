@@ -32,7 +32,7 @@ import numpy as np
 import xarray as xr
 
 from ..errors import FieldError, FieldFileError, FlowseqError
-from ..field import VELOCITY, field_grid, group_columns, make_field
+from ..field import RESERVED_NAMES, VELOCITY, field_grid, group_columns, make_field
 from ..grid import Grid
 from . import _binning
 from ._atomic import atomic_output
@@ -92,6 +92,13 @@ def parse_header(
                 )
             if name in seen:
                 raise FieldFileError(f"field {name!r} appears twice in the header", path, line_no)
+            if name in RESERVED_NAMES:
+                raise FieldFileError(
+                    f"field {name!r} in the header takes a name of the field's coordinates "
+                    f"({', '.join(RESERVED_NAMES)}); rename it",
+                    path,
+                    line_no,
+                )
             seen.add(name)
             groups.append((name, list(range(col, col + n))))
             col += n
@@ -107,7 +114,8 @@ def parse_header(
     try:
         return group_columns(rest)
     except FieldError as exc:
-        raise FieldFileError(str(exc), path, line_no) from None
+        shown = line.strip() if len(line.strip()) <= 80 else line.strip()[:77] + "..."
+        raise FieldFileError(f"{exc} (header {shown!r})", path, line_no) from None
 
 
 def read_header(path: str | os.PathLike) -> list[tuple[str, int]]:
