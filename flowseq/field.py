@@ -59,12 +59,6 @@ def group_columns(names: Sequence[str]) -> list[tuple[str, list[int]]]:
     out: list[tuple[str, list[int]]] = []
     i = 0
     names = list(names)
-    for k, n in enumerate(names):
-        if n in names[:k]:
-            raise FieldError(
-                f"column {n!r} appears twice (value columns {names.index(n) + 1} and {k + 1} after x y z); "
-                "each component is given once"
-            )
     while i < len(names):
         n = names[i]
         if n.endswith("_x") and i + 2 < len(names):
@@ -78,6 +72,12 @@ def group_columns(names: Sequence[str]) -> list[tuple[str, list[int]]]:
         out.append((n, [i]))
         i += 1
     check_variable_names([(name, [names[c] for c in cols]) for name, cols in out])
+    for k, n in enumerate(names):  # e.g. U_x U_y U_z ... U_x: a component given twice
+        if n in names[:k]:
+            raise FieldError(
+                f"column {n!r} appears twice (value columns {names.index(n) + 1} and {k + 1} after x y z); "
+                "each component is given once"
+            )
     return out
 
 

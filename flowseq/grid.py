@@ -55,6 +55,36 @@ def _vec3(name: str, value) -> np.ndarray:
     return arr
 
 
+#: the most printed-precision jitter tolerated, relative to the spacing
+_PRINTED_RTOL = 1e-3
+
+
+def _printed_decimals(c: np.ndarray) -> int | None:
+    """The decimals the centres were printed with (``0.007812`` -> 6), or None when they look unrounded."""
+    scale = max(1.0, float(np.max(np.abs(c))))
+    for digits in range(16):
+        if np.all(np.abs(c - np.round(c, digits)) <= 1e-9 * scale * 10.0**-digits):
+            return digits
+    return None
+
+
+def _spacing_tolerance(c: np.ndarray, h: float) -> float:
+    """How far a step may be from the mean spacing: 1e-6 of it, or the jitter the printed decimals imply.
+
+    Centres printed with ``d`` decimals are each off by up to half a unit of
+    the last digit, so a step by up to one unit (``10**-d``); that much is
+    tolerated when it is below ``_PRINTED_RTOL`` of the spacing.  A lattice
+    really uneven beyond its printed precision is still refused.
+    """
+    tol = _UNIFORM_RTOL * abs(h)
+    digits = _printed_decimals(c)
+    if digits is not None:
+        jitter = 1.0001 * 10.0**-digits
+        if jitter <= _PRINTED_RTOL * abs(h):
+            tol = max(tol, jitter)
+    return tol
+
+
 def _uniform_axis(name: str, centers: np.ndarray) -> float | None:
     """Spacing of evenly spaced, increasing centres; None for a single centre."""
     c = np.asarray(centers, dtype=np.float64)
@@ -64,7 +94,7 @@ def _uniform_axis(name: str, centers: np.ndarray) -> float | None:
         return None
     d = np.diff(c)
     h = (c[-1] - c[0]) / (c.size - 1)
-    if not h > 0 or np.any(np.abs(d - h) > _UNIFORM_RTOL * abs(h)):
+    if not h > 0 or np.any(np.abs(d - h) > _spacing_tolerance(c, h)):
         raise FieldError(
             f"coordinate {name!r} is not evenly spaced and increasing "
             f"(steps from {d.min():g} to {d.max():g}); flowseq fields live on a regular grid"
