@@ -68,7 +68,7 @@ def _printed_decimals(c: np.ndarray) -> int | None:
     return None
 
 
-def _spacing_tolerance(c: np.ndarray, h: float) -> float:
+def spacing_tolerance(c: np.ndarray, h: float) -> float:
     """How far a step may be from the mean spacing: 1e-6 of it, or the jitter the printed decimals imply.
 
     Centres printed with ``d`` decimals are each off by up to half a unit of
@@ -94,7 +94,7 @@ def _uniform_axis(name: str, centers: np.ndarray) -> float | None:
         return None
     d = np.diff(c)
     h = (c[-1] - c[0]) / (c.size - 1)
-    if not h > 0 or np.any(np.abs(d - h) > _spacing_tolerance(c, h)):
+    if not h > 0 or np.any(np.abs(d - h) > spacing_tolerance(c, h)):
         raise FieldError(
             f"coordinate {name!r} is not evenly spaced and increasing "
             f"(steps from {d.min():g} to {d.max():g}); flowseq fields live on a regular grid"

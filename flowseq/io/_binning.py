@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable, Sequence
 import numpy as np
 
 from ..errors import FieldError, FieldFileError, FlowseqWarning
-from ..grid import Grid
+from ..grid import Grid, spacing_tolerance
 from ..kernels import binning as _kb
 
 __all__ = [
@@ -333,7 +333,7 @@ def infer_lattice(collector: LatticeCollector, path: str | os.PathLike, *, compl
         if c.size > 1:
             d = np.diff(c)
             h = (c[-1] - c[0]) / (c.size - 1)
-            if np.any(np.abs(d - h) > 1e-6 * abs(h)):
+            if np.any(np.abs(d - h) > spacing_tolerance(c, h)):  # the grid's rule (printed precision)
                 raise FieldFileError(
                     f"the {c.size} distinct {name} coordinates of the points are not evenly spaced "
                     f"(steps from {d.min():.6g} to {d.max():.6g}); {_INFER_HINT}",

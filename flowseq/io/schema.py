@@ -145,6 +145,7 @@ def number_attr(path, key: str, value, *, where: str = "", size: int | None = No
         Naming ``path`` and the attribute (``where`` names its variable).
     """
     owner = f" of variable {where!r}" if where else ""
+    value = value.item() if isinstance(value, np.generic) else value
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
