@@ -8,7 +8,13 @@ HDF5       magic bytes, ``.h5``, ``.hdf5``, ``.hdf``     :mod:`flowseq.io.hdf5_`
 CSV        ``.csv``, or commas in the first line          :mod:`flowseq.io.csv_`
 text       header ``x y z ...`` (anything else)          :mod:`flowseq.io.text`
 sequence   ``.seq``, or ``<time> <file>`` lines          :mod:`flowseq.seqfile`
+OpenFOAM   a directory with ``system/controlDict``        :mod:`flowseq.io.foam`
+VTK        ``.vtu .vtk .vtr .vts .vtp``                 :mod:`flowseq.io.vtk`
+VTK series ``.pvd``, ``.series``                         :mod:`flowseq.io.vtk`
 =========  ===========================================  ==========================
+
+CFD outputs (OpenFOAM, VTK) are scattered points mapped onto the grid by
+:mod:`flowseq.io.scatter` (:mod:`flowseq.io.cfd` holds their common part).
 
 The binary formats are read frame by frame (:mod:`flowseq.io.reader`) and
 written frame by frame (:mod:`flowseq.io.writer`) in the layout of
@@ -29,11 +35,12 @@ from numpy.typing import ArrayLike, DTypeLike
 from ..errors import FieldFileError, FlowseqError
 from ..field import DENSITY
 from ..grid import Grid
-from .detect import BINARY_KINDS, CSV_SUFFIXES, HDF5_SUFFIXES, NETCDF_SUFFIXES
+from .detect import BINARY_KINDS, CFD_KINDS, CSV_SUFFIXES, HDF5_SUFFIXES, NETCDF_SUFFIXES
 from .detect import detect as file_kind
 
 if TYPE_CHECKING:
     from ..regions import Region
+    from .scatter import Mapping, Outside
 
 __all__ = ["read_field", "write_field", "write_coords", "writable_kind", "file_kind", "resolve_grid"]
 
@@ -74,13 +81,19 @@ def read_field(
     halo: int = 1,
     progress: bool = False,
     missing: Literal["error", "fill"] = "error",
+    time: float | None = None,
+    mapping: Mapping = "linear",
+    outside: Outside = "nearest",
 ) -> xr.Dataset:
     """Read a field file of any supported format into a dataset (SPEC §2).
 
     Parameters
     ----------
     path : path
-        Text (DEM field format), CSV, NetCDF or HDF5 file.
+        Text (DEM field format), CSV, NetCDF or HDF5 file; an OpenFOAM case
+        directory, a VTK file (``.vtu .vtk .vtr .vts .vtp``) or a
+        ``.pvd``/``.series`` collection (these need ``grid`` or ``region`` +
+        ``binsize``).
     grid : Grid or "infer", optional
         For text/CSV: the grid the points are assigned to; ``"infer"`` when
         the points are the centres of a regular lattice.
@@ -105,6 +118,15 @@ def read_field(
         outside ``valid_range``) are an error naming how many and the first
         (default), or are filled from their face neighbours (``"fill"``, as
         interpolate mode fills empty bins).  A fill number is never data.
+    time : float, optional
+        OpenFOAM case or VTK collection: the time of the frame to read
+        (default: the latest).
+    mapping : {"linear", "nearest", "bin"}
+        CFD outputs: how the scattered points go onto the grid
+        (:mod:`flowseq.io.scatter`).
+    outside : {"nearest", "error"}
+        CFD outputs, ``mapping="linear"``: grid cells outside the points'
+        convex hull take the nearest value (with a warning), or raise.
     """
     from . import csv_, hdf5_, netcdf_, text
 
@@ -112,7 +134,9 @@ def read_field(
     windowed = False
     if not Path(path).exists():
         raise FieldFileError("no such file", path)
-    if kind in BINARY_KINDS:
+    if kind in CFD_KINDS:
+        ds = _read_cfd(path, kind, grid, region, binsize, rho_file, columns, time, mapping, outside)
+    elif kind in BINARY_KINDS:
         if grid is not None or region is not None or binsize is not None:
             # the file carries its own grid; a given one must agree with it
             expected = resolve_grid(grid, region, binsize)
@@ -174,6 +198,20 @@ def read_field(
 
         ds = select_window(ds, window, halo)
     return ds
+
+
+def _read_cfd(path, kind, grid, region, binsize, rho_file, columns, time, mapping, outside) -> xr.Dataset:
+    """An OpenFOAM case or VTK output onto the grid asked for."""
+    from .cfd import read_scattered_field
+
+    target = resolve_grid(grid, region, binsize)
+    if not isinstance(target, Grid):
+        raise FlowseqError(
+            f"reading {path} needs the grid its points go onto: pass region= and binsize=, or grid=Grid(...)"
+        )
+    if rho_file is not None or columns is not None:
+        raise FlowseqError(f"{path}: rho_file= and columns= are for text/CSV files; a CFD output names its fields")
+    return read_scattered_field(path, target, kind=kind, time=time, mapping=mapping, outside=outside)
 
 
 def write_field(

@@ -34,6 +34,7 @@ __all__ = [
     "Kind",
     "KINDS",
     "BINARY_KINDS",
+    "CFD_KINDS",
     "HDF5_MAGIC",
     "CDF_MAGICS",
     "MAGIC",
@@ -41,6 +42,7 @@ __all__ = [
     "HDF5_SUFFIXES",
     "CSV_SUFFIXES",
     "SEQUENCE_SUFFIXES",
+    "VTK_SUFFIXES",
     "SUFFIXES",
     "LAYOUTS",
     "LINE_RULES",
@@ -54,10 +56,12 @@ __all__ = [
 ]
 
 #: the formats flowseq reads
-Kind = Literal["netcdf", "hdf5", "csv", "text", "sequence"]
-KINDS: tuple[Kind, ...] = ("netcdf", "hdf5", "csv", "text", "sequence")
+Kind = Literal["netcdf", "hdf5", "csv", "text", "sequence", "foam", "vtk", "pvd", "series"]
+KINDS: tuple[Kind, ...] = ("netcdf", "hdf5", "csv", "text", "sequence", "foam", "vtk", "pvd", "series")
 #: the self-describing binary formats (read frame by frame, carry their grid)
 BINARY_KINDS: tuple[Kind, ...] = ("netcdf", "hdf5")
+#: CFD outputs: scattered points mapped onto a grid (:mod:`flowseq.io.cfd`)
+CFD_KINDS: tuple[Kind, ...] = ("foam", "vtk", "pvd", "series")
 
 # -- constants --------------------------------------------------------------------
 
@@ -72,16 +76,21 @@ NETCDF_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf")
 HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf", ".he5")
 CSV_SUFFIXES = (".csv",)
 SEQUENCE_SUFFIXES = (".seq",)
+#: VTK files (one frame each) and their collections (:mod:`flowseq.io.vtk`)
+VTK_SUFFIXES = (".vtu", ".vtk", ".vtr", ".vts", ".vtp")
 #: suffix (lower case) -> kind
 SUFFIXES: dict[str, Kind] = {
     **dict.fromkeys(NETCDF_SUFFIXES, "netcdf"),
     **dict.fromkeys(HDF5_SUFFIXES, "hdf5"),
     **dict.fromkeys(CSV_SUFFIXES, "csv"),
     **dict.fromkeys(SEQUENCE_SUFFIXES, "sequence"),
+    **dict.fromkeys(VTK_SUFFIXES, "vtk"),
+    ".pvd": "pvd",
+    ".series": "series",
 }
 
-#: directory layouts: (a file inside the directory, the kind it marks); none yet
-LAYOUTS: tuple[tuple[str, Kind], ...] = ()
+#: directory layouts: (a file inside the directory, the kind it marks)
+LAYOUTS: tuple[tuple[str, Kind], ...] = (("system/controlDict", "foam"),)
 
 #: bytes read to guess a format (magic bytes and the first meaningful line)
 HEAD_BYTES = 65536

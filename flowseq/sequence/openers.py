@@ -17,10 +17,12 @@ from numpy.typing import ArrayLike
 from ..errors import FlowseqError, SequenceError, check_option
 from ..grid import Grid
 from ..time_interp import Extrapolation, TimeInterpolation
+from .cfd_stores import ScatteredStore
 from .core import Blend, FlowSequence
 from .stores import ListStore, MemoryStore, MultiTimeStore, Store
 
 if TYPE_CHECKING:
+    from ..io.scatter import Mapping, Outside
     from ..regions import Region
 
 __all__ = ["open_sequence", "sequence_from_dataset"]
@@ -45,6 +47,9 @@ def open_sequence(
     check_periodic: bool | float = False,
     blend: Blend = "auto",
     check_headers: bool = False,
+    times: tuple[float, float] | None = None,
+    mapping: Mapping = "linear",
+    outside: Outside = "nearest",
 ) -> FlowSequence:
     """Open a transient sequence lazily (SPEC §4).
 
@@ -52,7 +57,9 @@ def open_sequence(
     ----------
     path : path
         A sequence file (``<time> <U-file> [<rho-file>]`` per line, optional
-        ``period <T>``), or a NetCDF/HDF5 file with a ``time`` dimension.
+        ``period <T>``), a NetCDF/HDF5 file with a ``time`` dimension, an
+        OpenFOAM case directory (its time directories but ``0`` are the
+        frames), or a ParaView ``.pvd`` / VTK ``.series`` collection.
     periodic : bool
         The flow repeats in time (``is_periodic_in_time``).
     period : float, optional
@@ -90,6 +97,14 @@ def open_sequence(
         a frame on another grid (NetCDF/HDF5) or without a variable of frame 0
         is reported now rather than when it is first loaded.  Costs one header
         read per frame (about a millisecond each).
+    times : (t_first, t_last), optional
+        OpenFOAM case or VTK collection: only the frames within this range.
+    mapping : {"linear", "nearest", "bin"}
+        OpenFOAM case or VTK collection: how the scattered points go onto the
+        grid (:mod:`flowseq.io.scatter`); built once, at the first frame.
+    outside : {"nearest", "error"}
+        ``mapping="linear"``: grid cells outside the points' convex hull take
+        the nearest value (with a warning), or raise.
 
     Returns
     -------
@@ -99,7 +114,8 @@ def open_sequence(
         as the absolute path and these options (``check_periodic`` aside):
         unpickled, it is opened again.
     """
-    from ..io import file_kind
+    from ..io import file_kind, resolve_grid
+    from ..io.detect import CFD_KINDS
     from ..seqfile import read_sequence_file
 
     check_option("extrapolation", extrapolation, Extrapolation)
@@ -107,12 +123,24 @@ def open_sequence(
     p = Path(path)
     if not p.exists():
         raise SequenceError(f"{p}: no such sequence file")
-    if p.is_dir():
-        raise SequenceError(f"{p} is a folder; give the sequence file (or a NetCDF/HDF5 file with a time dimension)")
-    if file_kind(p) in ("netcdf", "hdf5"):
+    kind = file_kind(p)
+    if p.is_dir() and kind != "foam":
+        raise SequenceError(
+            f"{p} is a folder but not an OpenFOAM case (no system/controlDict); give the sequence file "
+            "(or a NetCDF/HDF5 file with a time dimension)"
+        )
+    if kind not in CFD_KINDS and (times is not None or mapping != "linear" or outside != "nearest"):
+        raise FlowseqError(f"{p}: times=, mapping= and outside= are for OpenFOAM cases and VTK collections")
+    if kind in CFD_KINDS:
+        if window is not None:
+            raise FlowseqError(f"{p}: window= is not supported for CFD outputs; give the window's grid as grid=")
+        store: Store = ScatteredStore(
+            p, resolve_grid(grid, region, binsize), times=times, mapping=mapping, outside=outside, kind=kind
+        )
+    elif kind in ("netcdf", "hdf5"):
         if region is not None or binsize is not None:
             raise FlowseqError(f"{p} carries its own grid; region= and binsize= are for text frames")
-        store: Store = MultiTimeStore(p, window=window, halo=halo, grid=grid)
+        store = MultiTimeStore(p, window=window, halo=halo, grid=grid)
     else:
         index = read_sequence_file(p)
         store = ListStore(
@@ -147,6 +175,9 @@ def open_sequence(
         "window": window,
         "halo": halo,
         "check_headers": check_headers,
+        "times": times,
+        "mapping": mapping,
+        "outside": outside,
     }
     try:
         seq = FlowSequence(
