@@ -12,7 +12,7 @@ from .grid import Grid
 if TYPE_CHECKING:
     from .sequence import FlowSequence
 
-__all__ = ["describe"]
+__all__ = ["describe", "describe_cfd"]
 
 
 def _bytes(n: float) -> str:
@@ -84,3 +84,28 @@ def describe(obj: xr.Dataset | FlowSequence, path: str | None = None) -> str:
 
 def _float64_bytes(ds: xr.Dataset) -> int:
     return int(sum(8 * v.size for v in ds.data_vars.values()))
+
+
+def describe_cfd(path: str) -> str:
+    """Describe a CFD output (OpenFOAM case, VTK file, ``.pvd``/``.series``): times, fields, mesh size.
+
+    Reads the mesh (its cell centres or nodes) and no field values.
+    """
+    from .io.cfd import open_scattered
+
+    frames = open_scattered(path)
+    times = np.asarray(frames.times, dtype=np.float64)
+    pts = frames.points()
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    shown = ", ".join(f"{t:g}" for t in times[:12]) + (f", ... ({len(times)} in all)" if len(times) > 12 else "")
+    fields = frames.variables(len(times) - 1)
+    lines = [
+        f"{path}:",
+        f"  {frames.describe()}",
+        f"  times: {shown}",
+        "  fields (latest time): "
+        + (", ".join(f"{n} ({'vector' if k == 3 else 'scalar'})" for n, k in fields.items()) or "none"),
+        f"  mesh: {len(pts)} points spanning ({', '.join(f'{v:.6g}' for v in lo)}) to ({', '.join(f'{v:.6g}' for v in hi)})",
+        "  (give --region and --binsize to map it onto a grid)",
+    ]
+    return "\n".join(lines)

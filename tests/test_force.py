@@ -694,7 +694,7 @@ def test_write_forces_roundtrip(tmp_path, rng):
     table = pd.read_csv(tmp_path / "f.csv")
     assert list(table.columns)[0] == "time" and np.all(table["time"] == 1.5)
     nc = write_forces(tmp_path / "f.nc", pos, f, time=0.25)
-    with xr.open_dataset(nc) as ds:
+    with xr.open_dataset(nc, decode_times=False) as ds:  # a CF time (seconds since a reference), read as a number
         np.testing.assert_array_equal(ds["fz"].values, f[:, 2])
         np.testing.assert_array_equal(ds["x"].values, pos[:, 0])
         assert float(ds["time"]) == 0.25

@@ -55,13 +55,13 @@ def test_file_is_cf_trajectory_and_matches_the_result(tmp_path, drag, particles)
     out = tmp_path / "traj.nc"
     ds = track(drag, *particles, 2500.0, t_end=0.2, dt=0.01, output=out, output_every=4)
     assert out.exists() and not part_path(out).exists()
-    raw = xr.open_dataset(out, engine="netcdf4")
+    raw = xr.open_dataset(out, engine="netcdf4", decode_times=False)  # CF times: float seconds since a reference
     assert raw.attrs["featureType"] == "trajectory"
     assert raw.attrs["Conventions"].startswith("CF-")
     assert raw.attrs["flowseq_complete"] == 1
     assert raw["trajectory"].attrs["cf_role"] == "trajectory_id"
     np.testing.assert_array_equal(raw["trajectory"].values, np.arange(5))
-    assert raw["time"].attrs["standard_name"] == "time" and raw["time"].attrs["units"] == "s"
+    assert raw["time"].attrs["standard_name"] == "time" and raw["time"].attrs["units"] == "seconds since 1970-01-01 00:00:00"
     assert raw["x"].attrs["units"] == "m" and raw["vz"].attrs["units"] == "m s-1"
     assert set(raw.sizes) == {"trajectory", "obs"} and raw.sizes["obs"] == 6
     np.testing.assert_allclose(raw["time"].values, [0, 0.04, 0.08, 0.12, 0.16, 0.2])
@@ -82,7 +82,7 @@ def test_existing_output_is_refused_unless_force(tmp_path, drag, particles):
         track(drag, *particles, 2500.0, t_end=0.02, dt=0.01, output=out)
     assert out.read_text() == "precious"
     track(drag, *particles, 2500.0, t_end=0.02, dt=0.01, output=out, force=True)
-    assert xr.open_dataset(out, engine="netcdf4").sizes["obs"] == 3
+    assert xr.open_dataset(out, engine="netcdf4", decode_times=False).sizes["obs"] == 3
 
 
 def test_interrupted_run_leaves_a_readable_part_file(tmp_path, drag, particles):
@@ -114,13 +114,13 @@ def test_file_is_readable_while_the_run_goes_on(tmp_path, drag, particles):
 
     def peek(step, t, x, v):
         if step in (3, 7):
-            with xr.open_dataset(part_path(out), engine="netcdf4") as ds:
+            with xr.open_dataset(part_path(out), engine="netcdf4", decode_times=False) as ds:
                 seen[step] = (ds.sizes["obs"], ds["x"].values.copy())
 
     track(drag, *particles, 2500.0, t_end=0.1, dt=0.01, output=out, flush_every=3, callback=peek)
     # after step 3, observations 0..3 are made and 3 synced; after step 7, 8 made and 6 synced
     assert seen[3][0] == 3 and seen[7][0] == 6
-    final = xr.open_dataset(out, engine="netcdf4")
+    final = xr.open_dataset(out, engine="netcdf4", decode_times=False)
     np.testing.assert_array_equal(seen[7][1], final["x"].values[:6])
 
 
@@ -129,10 +129,10 @@ def test_writer_syncs_every_flush_every(tmp_path):
     w = TrajectoryWriter(path, 2, flush_every=2)
     for k in range(3):
         w.append(0.1 * k, np.full((2, 3), k, dtype=float), np.zeros((2, 3)))
-    with xr.open_dataset(part_path(path), engine="netcdf4") as ds:
+    with xr.open_dataset(part_path(path), engine="netcdf4", decode_times=False) as ds:
         assert ds.sizes["obs"] == 2
     w.close()
-    with xr.open_dataset(path, engine="netcdf4") as ds:
+    with xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
         np.testing.assert_allclose(ds["time"].values, [0, 0.1, 0.2])
         np.testing.assert_array_equal(ds["z"].values[:, 1], [0, 1, 2])
 
@@ -268,7 +268,7 @@ def test_killed_run_leaves_the_synced_observations(tmp_path):
     proc = subprocess.run([sys.executable, "-c", _KILLED_RUN, str(out)], capture_output=True, timeout=120)
     assert proc.returncode == -9, proc.stderr.decode()[-2000:]
     # observations 0..9 were made; 8 had been synced (flush_every=4) when the process died
-    with xr.open_dataset(part_path(out), engine="netcdf4") as ds:
+    with xr.open_dataset(part_path(out), engine="netcdf4", decode_times=False) as ds:
         assert ds.sizes["obs"] == 8
         np.testing.assert_allclose(ds["time"].values, 0.1 * np.arange(8), atol=1e-12)
         assert np.all(np.diff(ds["z"].values[:, 0]) < 0)  # falling

@@ -12,8 +12,13 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``convert`` on the subcommand set ``sub``."""
-    p = sub.add_parser("convert", help="text/CSV field or a sequence -> NetCDF (.nc) or HDF5 (.h5)")
-    p.add_argument("input", help="text/CSV field, NetCDF/HDF5 field, or sequence file")
+    p = sub.add_parser(
+        "convert", help="text/CSV field, a sequence, an OpenFOAM case or a VTK series -> NetCDF (.nc) or HDF5 (.h5)"
+    )
+    p.add_argument(
+        "input",
+        help="text/CSV field, NetCDF/HDF5 field, sequence file, OpenFOAM case directory, VTK file or .pvd/.series",
+    )
     p.add_argument("output", help="output file: .nc, .h5 (or .txt)")
     add_read_options(p)
     add_sequence_options(p)

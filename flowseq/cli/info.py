@@ -12,7 +12,7 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``info`` on the subcommand set ``sub``."""
     p = sub.add_parser("info", help="describe a field or a sequence")
-    p.add_argument("file", help="field file or sequence file")
+    p.add_argument("file", help="field file, sequence file, OpenFOAM case directory, VTK file or .pvd/.series")
     add_read_options(p)
     add_sequence_options(p)
     p.set_defaults(func=run)
@@ -20,8 +20,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print :func:`flowseq.info.describe` of ``args.file``."""
-    from ..info import describe
+    from ..info import describe, describe_cfd
+    from ..io.detect import CFD_KINDS, detect
 
+    if detect(args.file) in CFD_KINDS and args.region is None and args.binsize is None:
+        print(describe_cfd(args.file))
+        return 0
     obj = open_field(args.file, args)
     print(describe(obj, args.file))
     return 0

@@ -114,6 +114,14 @@ def add_sequence_options(p: argparse.ArgumentParser) -> None:
         "--extrapolation", choices=("error", "hold"), default="error", help="outside the covered times (non-periodic)"
     )
     g.add_argument("--time-interpolation", choices=("linear", "cubic"), default="linear", help="blend between frames")
+    g = p.add_argument_group("CFD outputs (OpenFOAM case, VTK file, .pvd/.series)")
+    g.add_argument("--times", nargs=2, type=float, metavar=("T0", "T1"), help="only the frames within T0..T1")
+    g.add_argument(
+        "--mapping",
+        choices=("linear", "nearest", "bin"),
+        default="linear",
+        help="scattered points onto the grid: Delaunay linear (default), nearest point, or bin mean",
+    )
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
@@ -214,7 +222,7 @@ def is_sequence(path: str | Path) -> bool:
 
     kind = detect(path)
     if kind not in BINARY_KINDS:
-        return kind == "sequence"
+        return kind in ("sequence", "foam", "pvd", "series")
     from ..io.reader import open_frames
 
     with open_frames(path) as src:
@@ -224,12 +232,14 @@ def is_sequence(path: str | Path) -> bool:
 def open_field(path: str, args: argparse.Namespace, *, progress: bool = False) -> xr.Dataset | FlowSequence:
     """A steady ``xr.Dataset`` or a ``FlowSequence``, from any supported input."""
     from ..io import read_field
-    from ..io.detect import BINARY_KINDS, detect
+    from ..io.detect import BINARY_KINDS, CFD_KINDS, detect
     from ..sequence import open_sequence
 
     if not Path(path).exists():
         raise UserError(f"{path}: no such file")
     grid_kw = grid_kwargs(args)
+    if detect(path) in CFD_KINDS:
+        return _open_cfd(path, args, grid_kw)
     scattered = getattr(args, "scattered", False)
     interpolate = getattr(args, "interpolate", False) or scattered
     # text, CSV and a sequence index (whose frames may be text) have no grid of their own
@@ -261,6 +271,28 @@ def open_field(path: str, args: argparse.Namespace, *, progress: bool = False) -
         rho_file=args.rho,
         columns=columns(args.columns),
         progress=progress,
+        **grid_kw,
+    )
+
+
+def _open_cfd(path: str, args: argparse.Namespace, grid_kw: dict) -> xr.Dataset | FlowSequence:
+    """An OpenFOAM case or ``.pvd``/``.series`` as a sequence, one VTK file as a field, mapped onto the grid."""
+    from ..io import read_field
+    from ..sequence import open_sequence
+
+    if not grid_kw:
+        raise UserError(f"{path} is a CFD output (scattered points): give the grid with --region and --binsize")
+    mapping = getattr(args, "mapping", "linear")
+    if not is_sequence(path):
+        return read_field(path, mapping=mapping, **grid_kw)
+    return open_sequence(
+        path,
+        periodic=args.periodic or args.period is not None,
+        period=args.period,
+        extrapolation=args.extrapolation,
+        time_interpolation=args.time_interpolation,
+        times=getattr(args, "times", None),
+        mapping=mapping,
         **grid_kw,
     )
 

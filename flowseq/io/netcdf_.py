@@ -68,6 +68,7 @@ class NetCDFFrameSource(FrameSource):
 
     format = "netcdf"
     format_name = "NetCDF"
+    cf = True
 
     def _make_lock(self):
         return NETCDF_LOCK
@@ -200,6 +201,7 @@ class FrameWriter(_FrameWriterBase):
     """
 
     format_name = "NetCDF"
+    cf = True
 
     def _create(self, tmp: Path) -> None:
         import netCDF4
@@ -221,7 +223,7 @@ class FrameWriter(_FrameWriterBase):
                     nc.createDimension(ax, n)
                     v = nc.createVariable(ax, "f8", (ax,))
                     v[:] = c
-                    _set_attrs(v, {"long_name": f"cell centre {ax}", "axis": ax.upper()})
+                    _set_attrs(v, self.coord_attrs[ax])
                 if any(n == 3 for n in self.variables.values()):
                     nc.createDimension("component", 3)
                     cv = nc.createVariable("component", str, ("component",))

@@ -120,7 +120,14 @@ def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: b
 
 
 def write_forces(
-    path: str | os.PathLike, positions: ArrayLike, forces: ArrayLike, *, force: bool = False, time: float | None = None
+    path: str | os.PathLike,
+    positions: ArrayLike,
+    forces: ArrayLike,
+    *,
+    force: bool = False,
+    time: float | None = None,
+    length_units: str = "m",
+    force_units: str = "N",
 ) -> Path:
     """Write particle positions and forces: ``.csv`` or ``.nc`` by suffix.
 
@@ -136,7 +143,12 @@ def write_forces(
     force : bool
         Overwrite an existing file.
     time : float, optional
-        The time the forces were computed at.
+        The time the forces were computed at [s]; in a NetCDF file it is a
+        CF time, ``seconds since 1970-01-01 00:00:00`` (read it back as a
+        number with ``xr.open_dataset(path, decode_times=False)``).
+    length_units, force_units : str
+        ``units`` of the positions and forces in a NetCDF file (default SI:
+        ``"m"``, ``"N"``).
 
     The file is written beside the target and renamed into place (atomic).
     """
@@ -155,7 +167,7 @@ def write_forces(
                 table.insert(0, "time", float(time))
             table.to_csv(tmp, index=False)
         else:
-            _write_forces_netcdf(tmp, columns, time)
+            _write_forces_netcdf(tmp, columns, time, length_units, force_units)
     return p
 
 
@@ -171,26 +183,36 @@ def check_forces_target(path: str | os.PathLike, force: bool) -> Path:
     return check_writable(p, force)
 
 
-def _write_forces_netcdf(tmp: Path, columns: dict[str, np.ndarray], time: float | None) -> None:
-    """The NetCDF forces file: ``x y z fx fy fz`` over ``particle`` (closed safely after a failed write)."""
+def _write_forces_netcdf(
+    tmp: Path, columns: dict[str, np.ndarray], time: float | None, length_units: str = "m", force_units: str = "N"
+) -> None:
+    """The NetCDF forces file: ``x y z fx fy fz`` over ``particle`` (closed safely after a failed write), CF-1.8."""
     import netCDF4
 
     from .netcdf_ import NETCDF_LOCK
+    from .schema import cf_global_attrs, cf_time_attrs
 
-    units = {"x": "length", "y": "length", "z": "length", "fx": "force", "fy": "force", "fz": "force"}
+    units = dict.fromkeys(("x", "y", "z"), length_units) | dict.fromkeys(("fx", "fy", "fz"), force_units)
+    names = {c: f"particle position {c}" for c in "xyz"} | {
+        f"f{c}": f"force on the particle, {c} component" for c in "xyz"
+    }
     with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
         nc = netCDF4.Dataset(tmp, "w", format="NETCDF4")
         try:
             nc.createDimension("particle", len(columns["x"]))
             for name, values in columns.items():
                 var = nc.createVariable(name, "f8", ("particle",), fill_value=False)
-                var.setncatts({"long_name": f"particle {name}", "units": units[name]})
+                var.setncatts({"long_name": names[name], "units": units[name]})
+                if name == "z":
+                    var.setncattr("positive", "up")
                 if time is not None:
                     var.setncattr("coordinates", "time")  # read back as a scalar coordinate, as xarray writes it
                 var[:] = values
             if time is not None:
-                nc.createVariable("time", "f8", ())[...] = float(time)
-            nc.setncattr("title", "drag forces on particles (flowseq)")
+                tv = nc.createVariable("time", "f8", ())
+                tv.setncatts(cf_time_attrs())
+                tv[...] = float(time)
+            nc.setncatts(cf_global_attrs({}, "drag forces on particles (flowseq)"))
         except BaseException:
             close_netcdf(nc)
             raise

@@ -41,6 +41,16 @@ __all__ = [
     "interpret_header",
     "check_attributes",
     "number_attr",
+    "CF_CONVENTIONS",
+    "LENGTH_UNITS",
+    "TIME_UNITS",
+    "TIME_REFERENCE",
+    "cf_time_units",
+    "cf_coordinate_attrs",
+    "cf_time_attrs",
+    "cf_global_attrs",
+    "velocity_units",
+    "strip_cf_defaults",
 ]
 
 #: names reserved for the coordinates of a field file
@@ -92,6 +102,102 @@ class Header:
     attrs: dict
     #: name -> (dimension names in file order, or None where unknown; dtype; attrs; shape)
     variables: dict[str, tuple[tuple[str | None, ...], np.dtype, dict, tuple[int, ...]]] = field(default_factory=dict)
+
+
+# -- CF conventions -----------------------------------------------------------
+
+#: the CF version every NetCDF file flowseq writes follows
+CF_CONVENTIONS = "CF-1.8"
+#: default units of lengths (x, y, z, radii) and times: SI
+LENGTH_UNITS = "m"
+TIME_UNITS = "s"
+#: the reference CF needs in a time's units: a simulation's times count from this
+#: instant ("seconds since 1970-01-01 00:00:00"); flowseq's readers give the raw
+#: numbers (float seconds), plain xarray decodes them as dates from 1970
+TIME_REFERENCE = "1970-01-01 00:00:00"
+#: time unit names in CF (udunits) words
+_TIME_WORDS = {"s": "seconds", "sec": "seconds", "second": "seconds", "seconds": "seconds",
+               "ms": "milliseconds", "milliseconds": "milliseconds", "min": "minutes", "minutes": "minutes",
+               "h": "hours", "hours": "hours", "d": "days", "days": "days"}  # fmt: skip
+
+
+def cf_time_units(units: str | None = TIME_UNITS) -> str:
+    """CF time units with a reference: ``"s"`` -> ``"seconds since 1970-01-01 00:00:00"``; kept if it has one."""
+    u = (units or TIME_UNITS).strip()
+    if " since " in u:
+        return u
+    word = _TIME_WORDS.get(u.lower())
+    if word is None:
+        raise FieldError(f"time units {u!r}: use one of {', '.join(sorted(set(_TIME_WORDS)))}")
+    return f"{word} since {TIME_REFERENCE}"
+
+
+def cf_coordinate_attrs(axis: str, length_units: str = LENGTH_UNITS) -> dict:
+    """Attributes of the cell-centre coordinate ``axis`` (``"x"``, ``"y"``, ``"z"``): units, and ``positive`` on z.
+
+    ``standard_name`` ``projection_{x,y}_coordinate`` says they are Cartesian
+    (not longitude/latitude); ``z`` is a height, positive up.
+    """
+    attrs = {"long_name": f"cell centre {axis}", "units": length_units, "axis": axis.upper()}
+    if axis == "z":
+        attrs["positive"] = "up"
+    else:
+        attrs["standard_name"] = f"projection_{axis}_coordinate"
+    return attrs
+
+
+def cf_time_attrs(time_units: str | None = TIME_UNITS, given: Mapping | None = None) -> dict:
+    """Attributes of a ``time`` coordinate: ``given`` ones, with CF units (a reference) and ``standard_name``."""
+    attrs = {"standard_name": "time", "long_name": "time", "axis": "T", "calendar": "standard", **dict(given or {})}
+    attrs["units"] = cf_time_units(attrs.get("units", time_units))
+    return attrs
+
+
+def cf_global_attrs(attrs: Mapping | None, title: str) -> dict:
+    """Root attributes: ``attrs`` with ``Conventions``, and a ``title`` and ``history`` unless given."""
+    from .. import __name__ as package
+
+    out = dict(attrs or {})
+    out["Conventions"] = CF_CONVENTIONS
+    out.setdefault("title", title)
+    out.setdefault("history", f"written by {package}")
+    return out
+
+
+#: the root attributes a writer adds by default (value, or None for any) and a reader leaves out again
+_DEFAULT_GLOBALS = {"Conventions": CF_CONVENTIONS, "title": None, "history": "written by flowseq"}
+_DEFAULT_TITLES = ("flowseq field", "flowseq field sequence")
+
+
+def strip_cf_defaults(attrs: Mapping, variable: str | None = None) -> dict:
+    """``attrs`` without the CF decorations a flowseq writer added by default.
+
+    So that a field read back is the field written: the root ``Conventions``
+    and default ``title``/``history``; a variable's ``long_name`` that is
+    just its name; the time's default CF ``units``, ``calendar`` and
+    ``standard_name`` (``variable="time"``).
+    """
+    from ..field import LONG_NAMES
+
+    out = dict(attrs)
+    if variable == "time":
+        for key, value in (("standard_name", "time"), ("calendar", "standard"), ("units", cf_time_units())):
+            if out.get(key) == value:
+                del out[key]
+        return out
+    if variable is not None:
+        if out.get("long_name") == variable and variable not in LONG_NAMES:
+            del out["long_name"]
+        return out
+    for key, value in _DEFAULT_GLOBALS.items():
+        if key in out and (out[key] == value or (key == "title" and out[key] in _DEFAULT_TITLES)):
+            del out[key]
+    return out
+
+
+def velocity_units(length_units: str = LENGTH_UNITS, time_units: str = TIME_UNITS) -> str:
+    """The units of a velocity in a system of ``length_units`` and ``time_units`` (``"m s-1"``)."""
+    return f"{length_units} {time_units}-1"
 
 
 # -- attributes ---------------------------------------------------------------
@@ -236,7 +342,7 @@ def interpret_header(
     grid = _header_grid(path, header)
     times, time_attrs = _header_times(path, header)
     layouts = _header_layouts(path, header, None if times is None else times.size)
-    attrs = {k: v for k, v in header.attrs.items() if not k.startswith("grid_")}
+    attrs = strip_cf_defaults({k: v for k, v in header.attrs.items() if not k.startswith("grid_")})
     return grid, times, layouts, attrs, time_attrs
 
 
@@ -313,7 +419,7 @@ def _header_times(path, header: Header) -> tuple[np.ndarray | None, dict]:
             f"frame {k + 1} has time {times[k + 1]:.9g}",
             path,
         )
-    return times, dict(header.coord_attrs.get("time", {}))
+    return times, strip_cf_defaults(dict(header.coord_attrs.get("time", {})), "time")
 
 
 def _header_layouts(path, header: Header, nt: int | None) -> dict[str, VarLayout]:
@@ -348,7 +454,7 @@ def _header_layouts(path, header: Header, nt: int | None) -> dict[str, VarLayout
             file_dims=tuple(vdims),
             ncomp=3 if "component" in dset else 1,
             dtype=rdtype,
-            attrs=dict(vattrs),
+            attrs=strip_cf_defaults(dict(vattrs), name),
             has_time="time" in dset,
         )
     if skipped:

@@ -28,7 +28,18 @@ from ..field import LONG_NAMES, SPATIAL_DIMS
 from ..grid import Grid
 from ..source import check_values
 from ._atomic import atomic_output, check_writable, release_after_failure, write_error
-from .schema import CANONICAL_DIMS, COORDINATE_NAMES, STORAGE_DTYPES, clean_attrs
+from .schema import (
+    CANONICAL_DIMS,
+    COORDINATE_NAMES,
+    LENGTH_UNITS,
+    STORAGE_DTYPES,
+    TIME_REFERENCE,
+    TIME_UNITS,
+    cf_coordinate_attrs,
+    cf_global_attrs,
+    cf_time_attrs,
+    clean_attrs,
+)
 
 __all__ = ["FrameWriter", "open_frame_writer", "write_dataset", "check_storage_dtype"]
 
@@ -88,6 +99,11 @@ class FrameWriter:
         flowseq's own name for ``U_fluid`` and ``rho_fluid``).
     time_attrs : dict, optional
         Attributes of the time coordinate (e.g. ``units``).
+    length_units, time_units : str
+        The units of the coordinates (default ``"m"``) and of the times
+        (default ``"s"``, written as ``"seconds since 1970-01-01 00:00:00"``
+        in NetCDF files, as CF needs a reference).  flowseq's readers give
+        the stored numbers as they are (float seconds by default).
 
     Examples
     --------
@@ -97,6 +113,8 @@ class FrameWriter:
     """
 
     format_name = "?"
+    #: write the CF conventions' attributes (NetCDF); HDF5 files keep flowseq's own
+    cf = False
 
     def __init__(
         self,
@@ -111,6 +129,8 @@ class FrameWriter:
         units: Mapping[str, str] | None = None,
         var_attrs: Mapping[str, Mapping] | None = None,
         time_attrs: Mapping | None = None,
+        length_units: str = LENGTH_UNITS,
+        time_units: str = TIME_UNITS,
         _steady: bool = False,
     ) -> None:
         if not isinstance(grid, Grid):
@@ -142,11 +162,14 @@ class FrameWriter:
             {k: v for k, v in (attrs or {}).items() if not str(k).startswith("grid_")}, str(self.path)
         )
         self.attrs.update(grid.to_attrs())
+        if self.cf:
+            self.attrs = cf_global_attrs(self.attrs, "flowseq field" if self._steady else "flowseq field sequence")
+        self.coord_attrs = {ax: cf_coordinate_attrs(ax, length_units) for ax in SPATIAL_DIMS}
         self.var_attrs: dict[str, dict] = {}
         for name in self.variables:
             va = {}
-            if name in LONG_NAMES:
-                va["long_name"] = LONG_NAMES[name]
+            if name in LONG_NAMES or self.cf:  # CF: every variable has a long_name
+                va["long_name"] = LONG_NAMES.get(name, name)
             va.update((var_attrs or {}).get(name, {}))
             if units and units.get(name):
                 va["units"] = units[name]
@@ -154,7 +177,8 @@ class FrameWriter:
                 {k: v for k, v in va.items() if k not in ("_FillValue", "missing_value", "coordinates")},
                 f"{self.path} variable {name!r}",
             )
-        self.time_attrs = clean_attrs({"long_name": "time", "axis": "T", **dict(time_attrs or {})}, f"{self.path} time")
+        given = {"long_name": "time", "axis": "T", **dict(time_attrs or {})}
+        self.time_attrs = clean_attrs(cf_time_attrs(time_units, given) if self.cf else given, f"{self.path} time")
         self.count = 0
         self._last_time: float | None = None
         self._atomic = None
@@ -324,7 +348,10 @@ def write_dataset(
 
     A dataset with a ``time`` dimension is written frame by frame (one
     frame in memory at a time); a variable without ``time`` in such a
-    dataset is repeated in every frame.  ``dtype=None`` keeps float32
+    dataset is repeated in every frame.  The coordinates' ``units`` (default
+    ``"m"``) and the time's (default seconds; decoded datetimes are turned
+    back into seconds since :data:`~flowseq.io.schema.TIME_REFERENCE`) are
+    written in CF form.  ``dtype=None`` keeps float32
     storage for float32 variables and uses float64 otherwise.
     """
     from ..field import field_grid
@@ -355,6 +382,10 @@ def write_dataset(
         if "time" not in ds.coords:
             raise FieldError("the dataset has a time dimension but no time coordinate")
         tv = ds["time"].values
+        if (
+            tv.dtype.kind == "M"
+        ):  # decoded CF times (plain xarray on a flowseq file): back to seconds since the reference
+            tv = (tv - np.datetime64(TIME_REFERENCE.replace(" ", "T"))) / np.timedelta64(1, "s")
         if tv.dtype.kind not in "iuf":
             raise FieldError(f"time must be numbers (e.g. seconds), got dtype {tv.dtype}; convert it first")
         times = tv.astype(np.float64)
@@ -370,6 +401,7 @@ def write_dataset(
         force=force,
         var_attrs={n: ds[n].attrs for n in names},
         time_attrs={k: v for k, v in ds["time"].attrs.items() if not k.startswith("_")} if has_time else None,
+        length_units=ds["x"].attrs.get("units", LENGTH_UNITS) if "x" in ds.coords else LENGTH_UNITS,
         _steady=not has_time,
     )
     with writer:

@@ -20,6 +20,8 @@ def convert_sequence(
     force: bool = False,
     dtype: DTypeLike | None = None,
     progress: bool = True,
+    length_units: str = "m",
+    time_units: str = "s",
 ) -> Path:
     """Write a whole sequence to one NetCDF (``.nc``) or HDF5 (``.h5``) file with a ``time`` dimension.
 
@@ -37,6 +39,9 @@ def convert_sequence(
         Storage type; default float64 unless every variable is stored as float32.
     progress : bool
         Show a tqdm progress bar.
+    length_units, time_units : str
+        Units of the coordinates and times (default SI); NetCDF files write
+        the times as CF ``"seconds since 1970-01-01 00:00:00"``.
     """
     from ..io.writer import open_frame_writer
 
@@ -57,6 +62,8 @@ def convert_sequence(
         dtype=dtype,
         force=force,
         units={name: v[2] for name, v in variables.items() if v[2]},
+        length_units=length_units,
+        time_units=time_units,
     )
     bar = None
     if progress:

@@ -90,7 +90,10 @@ def part_path(path: str | os.PathLike) -> Path:
 
 def _variable_attrs(length_unit: str, time_unit: str) -> dict[str, dict[str, str]]:
     speed = f"{length_unit} {time_unit}-1"
-    attrs = {"time": {"standard_name": "time", "long_name": "time", "units": time_unit, "axis": "T"}}
+    from ..io.schema import cf_time_attrs
+
+    # CF: a time coordinate's units name a reference ("seconds since 1970-01-01 00:00:00", io.schema.TIME_REFERENCE)
+    attrs = {"time": cf_time_attrs(time_unit)}
     for name in STATE_VARIABLES:
         attrs[name] = {"long_name": _LONG_NAMES[name], "units": length_unit if name in "xyz" else speed}
     for name in ("vx", "vy", "vz"):
@@ -406,7 +409,7 @@ def trajectory_dataset(
     gattrs = _global_attrs(attrs)
     gattrs["flowseq_complete"] = np.int32(1)
     raw = xr.Dataset(variables, attrs=gattrs)
-    return xr.decode_cf(raw)
+    return xr.decode_cf(raw, decode_times=False)  # times stay float seconds since the start
 
 
 def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
@@ -414,8 +417,10 @@ def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
 
     Works on a finished file and on the ``.part`` file of an interrupted or
     running run (it then holds the observations up to the last sync).
-    Extra keywords go to :func:`xarray.open_dataset`.
+    Extra keywords go to :func:`xarray.open_dataset`; times stay float
+    seconds (``decode_times=False``) unless told otherwise.
     """
+    kwargs.setdefault("decode_times", False)
     ds = xr.open_dataset(path, engine="netcdf4", **kwargs)
     return ds.transpose("trajectory", "obs", ...)
 
