@@ -116,6 +116,8 @@ def cell_centres(
     split into pyramids (a face and an estimated centre, the mean of its face
     centres): the cell centre is their volume-weighted centroid.
     """
+    offsets, labels = np.asarray(offsets, dtype=np.int64), np.asarray(labels, dtype=np.int64)
+    owner, neighbour = np.asarray(owner, dtype=np.int64), np.asarray(neighbour, dtype=np.int64)
     sizes = np.diff(offsets)
     start = offsets[:-1]
     p = points[labels]
