@@ -254,10 +254,7 @@ def open_field(path: str, args: argparse.Namespace, *, progress: bool = False) -
             grid_kw = {"grid": "infer"}
         return open_sequence(
             path,
-            periodic=args.periodic or args.period is not None,
-            period=args.period,
-            extrapolation=args.extrapolation,
-            time_interpolation=args.time_interpolation,
+            **_time_options(args),
             interpolate=interpolate,
             regular_mesh=not scattered,
             **grid_kw,
@@ -275,6 +272,16 @@ def open_field(path: str, args: argparse.Namespace, *, progress: bool = False) -
     )
 
 
+def _time_options(args: argparse.Namespace) -> dict:
+    """The sequence options of :func:`add_sequence_options` as ``open_sequence`` keywords."""
+    return {
+        "periodic": args.periodic or args.period is not None,
+        "period": args.period,
+        "extrapolation": args.extrapolation,
+        "time_interpolation": args.time_interpolation,
+    }
+
+
 def _open_cfd(path: str, args: argparse.Namespace, grid_kw: dict) -> xr.Dataset | FlowSequence:
     """An OpenFOAM case or ``.pvd``/``.series`` as a sequence, one VTK file as a field, mapped onto the grid."""
     from ..io import read_field
@@ -287,10 +294,7 @@ def _open_cfd(path: str, args: argparse.Namespace, grid_kw: dict) -> xr.Dataset 
         return read_field(path, mapping=mapping, **grid_kw)
     return open_sequence(
         path,
-        periodic=args.periodic or args.period is not None,
-        period=args.period,
-        extrapolation=args.extrapolation,
-        time_interpolation=args.time_interpolation,
+        **_time_options(args),
         times=getattr(args, "times", None),
         mapping=mapping,
         **grid_kw,
