@@ -61,7 +61,10 @@ def test_file_is_cf_trajectory_and_matches_the_result(tmp_path, drag, particles)
     assert raw.attrs["flowseq_complete"] == 1
     assert raw["trajectory"].attrs["cf_role"] == "trajectory_id"
     np.testing.assert_array_equal(raw["trajectory"].values, np.arange(5))
-    assert raw["time"].attrs["standard_name"] == "time" and raw["time"].attrs["units"] == "seconds since 1970-01-01 00:00:00"
+    assert (
+        raw["time"].attrs["standard_name"] == "time"
+        and raw["time"].attrs["units"] == "seconds since 1970-01-01 00:00:00"
+    )
     assert raw["x"].attrs["units"] == "m" and raw["vz"].attrs["units"] == "m s-1"
     assert set(raw.sizes) == {"trajectory", "obs"} and raw.sizes["obs"] == 6
     np.testing.assert_allclose(raw["time"].values, [0, 0.04, 0.08, 0.12, 0.16, 0.2])
