@@ -122,6 +122,8 @@ def test_a_new_format_is_one_table_entry(tmp_path, monkeypatch):
     case = tmp_path / "case"
     (case / "system").mkdir(parents=True)
     (case / "system" / "controlDict").write_text("FoamFile {}\n")
+    assert detect(case) == "foam"  # the entry issue 14 added; without it the folder is nothing known
+    monkeypatch.setattr(det, "LAYOUTS", ())
     assert detect(case) == "text"
     monkeypatch.setattr(det, "LAYOUTS", (("system/controlDict", "foam"),))
     assert detect(case) == "foam"
