@@ -68,7 +68,6 @@ class NetCDFFrameSource(FrameSource):
 
     format = "netcdf"
     format_name = "NetCDF"
-    cf = True
 
     def _make_lock(self):
         return NETCDF_LOCK
