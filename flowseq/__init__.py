@@ -12,6 +12,8 @@ from .drag import ConstantCd, Dallavalle, DragLaw, HaiderLevenspiel, SchillerNau
 from .errors import FlowseqError, FlowseqWarning
 from .field import make_field
 from .force import DragForce
+from .forces import FluidForces, OesterleDinh, RubinowKeller, SaffmanMei
+from .gradient import sample_gradient
 from .grid import Grid
 from .io import read_field, write_coords, write_field
 from .mrf import MRF
@@ -36,6 +38,7 @@ __all__ = [
     "open_sequence",
     "FlowSequence",
     "sample",
+    "sample_gradient",
     "DragLaw",
     "SchillerNaumann",
     "ConstantCd",
@@ -43,6 +46,10 @@ __all__ = [
     "Dallavalle",
     "HaiderLevenspiel",
     "DragForce",
+    "FluidForces",
+    "SaffmanMei",
+    "RubinowKeller",
+    "OesterleDinh",
     "MRF",
     "from_script",
     "parse_script",

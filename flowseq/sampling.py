@@ -36,7 +36,7 @@ from .time_interp import as_time
 if TYPE_CHECKING:
     import xarray as xr
 
-__all__ = ["sample", "Sampler"]
+__all__ = ["sample", "Sampler", "sample_points"]
 
 
 def _fmt(v) -> str:
@@ -108,17 +108,7 @@ class Sampler:
         Returns ``(N, 3)`` for a vector, ``(N,)`` for a scalar (``(3,)`` or
         ``()`` for a single point), float64.
         """
-        pts = np.asarray(points)
-        single = pts.ndim == 1 and pts.shape == (3,)
-        if single:
-            pts = pts[None, :]
-        if pts.ndim != 2 or pts.shape[1] != 3 or pts.dtype.kind not in "fiu":
-            raise ParticleInputError(
-                f"points must be an array of numbers with shape (N, 3), got {pts.dtype} {pts.shape}"
-            )
-        if pts.dtype not in (np.float32, np.float64):
-            pts = pts.astype(np.float64)
-        pts = np.ascontiguousarray(pts)
+        pts, single = sample_points(points)
         if self._steady is not None:
             fr, tw, nf, scalar = self._steady
         else:
@@ -137,6 +127,19 @@ class Sampler:
         if scalar:
             out = out[:, 0]
         return out[0] if single else out
+
+
+def sample_points(points: ArrayLike) -> tuple[np.ndarray, bool]:
+    """Sampling points as a C-contiguous ``(N, 3)`` float32/float64 array, and whether one ``(3,)`` point was given."""
+    pts = np.asarray(points)
+    single = pts.ndim == 1 and pts.shape == (3,)
+    if single:
+        pts = pts[None, :]
+    if pts.ndim != 2 or pts.shape[1] != 3 or pts.dtype.kind not in "fiu":
+        raise ParticleInputError(f"points must be an array of numbers with shape (N, 3), got {pts.dtype} {pts.shape}")
+    if pts.dtype not in (np.float32, np.float64):
+        pts = pts.astype(np.float64)
+    return np.ascontiguousarray(pts), single
 
 
 def sample(

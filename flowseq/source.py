@@ -5,8 +5,10 @@ frames whose sum is the field at that time (:class:`FieldSource`).  A steady
 ``xr.Dataset`` becomes one through :class:`SteadySource`;
 :class:`~flowseq.sequence.FlowSequence` is one.  This module also holds the
 one frame packer (:func:`pack_frames`: a source's answer flattened and
-checked for the kernels) and the one value check of field data
-(:func:`check_values`: finite, density >= 0), used by every reader and store.
+checked for the kernels), the one request of the field's time derivative
+(:func:`frames_with_rates`: ``frames_at(..., rates=True)``) and the one
+value check of field data (:func:`check_values`: finite, density >= 0),
+used by every reader and store.
 """
 
 from __future__ import annotations
@@ -23,13 +25,24 @@ from .field import DENSITY, field_grid
 from .grid import Grid
 from .particles import FLOAT_TYPES
 
-__all__ = ["FieldSource", "SteadySource", "as_source", "Frames", "pack_frames", "check_values", "MAX_FRAMES"]
+__all__ = [
+    "FieldSource",
+    "SteadySource",
+    "as_source",
+    "Frames",
+    "pack_frames",
+    "frames_with_rates",
+    "check_values",
+    "MAX_FRAMES",
+]
 
 #: the most frames one blend may need (a cubic blend)
 MAX_FRAMES = 4
 
 #: ``[(weight, {name: array}), ...]``: a field at one time as a weighted sum of frames
 FrameTerms = list[tuple[float, dict[str, np.ndarray]]]
+#: ``[(weight, rate, {name: array}), ...]``: the field and its time derivative as weighted sums of frames
+RateTerms = list[tuple[float, float, dict[str, np.ndarray]]]
 
 
 @runtime_checkable
@@ -66,6 +79,14 @@ class FieldSource(Protocol):
         number of points the caller will sample (a source may use it to
         choose where to blend); the weights sum to 1.  An out-of-range time
         raises the source's own error (e.g. ``TimeRangeError``).
+
+        A source that knows its time derivative also accepts ``rates=True``
+        and then returns triples ``(weight, rate, arrays)``: the same frames
+        and weights, and rates [1/time] (summing to 0) with ``sum rate_k
+        F_k = dF/dt`` at ``time``, from the source's own time blend (never
+        blended on the grid beforehand).  A steady source gives
+        ``[(1.0, 0.0, arrays)]``.  Callers ask through
+        :func:`frames_with_rates`.
         """
         ...
 
@@ -149,9 +170,12 @@ class SteadySource:
             self._arrays[name] = _storage_array(self.dataset, name, self.grid)
         return self._arrays[name]
 
-    def frames_at(self, time: float | None, names: Sequence[str], *, npoints: int | None = None) -> FrameTerms:
-        """``[(1.0, {name: array})]``: a steady field is one frame at every time."""
-        return [(1.0, {n: self.array(n) for n in names})]
+    def frames_at(
+        self, time: float | None, names: Sequence[str], *, npoints: int | None = None, rates: bool = False
+    ) -> FrameTerms | RateTerms:
+        """``[(1.0, {name: array})]``: a steady field is one frame at every time (rate 0 with ``rates``)."""
+        arrays = {n: self.array(n) for n in names}
+        return [(1.0, 0.0, arrays)] if rates else [(1.0, arrays)]
 
     def __repr__(self) -> str:
         return f"SteadySource({self.grid.describe()}, variables={list(self.variables)})"
@@ -206,15 +230,26 @@ class Frames:
         How many frames are used (1 to 4).
     dtype : numpy dtype
         The storage type (float32 or float64).
+    rates : (4,) float64 ndarray
+        The weights of the time derivative (:func:`frames_with_rates`); 0
+        when the source gave none.
     """
 
-    __slots__ = ("arrays", "weights", "n", "dtype")
+    __slots__ = ("arrays", "weights", "n", "dtype", "rates")
 
-    def __init__(self, arrays: dict[str, tuple[np.ndarray, ...]], weights: np.ndarray, n: int, dtype: np.dtype):
+    def __init__(
+        self,
+        arrays: dict[str, tuple[np.ndarray, ...]],
+        weights: np.ndarray,
+        n: int,
+        dtype: np.dtype,
+        rates: np.ndarray | None = None,
+    ):
         self.arrays = arrays
         self.weights = weights
         self.n = n
         self.dtype = dtype
+        self.rates = np.zeros(MAX_FRAMES) if rates is None else rates
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -237,8 +272,8 @@ def pack_frames(terms: FrameTerms, grid: Grid, names: Iterable[str], *, dtype: D
 
     Parameters
     ----------
-    terms : list of (weight, dict)
-        1 to 4 weighted frames.
+    terms : list of (weight, dict) or of (weight, rate, dict)
+        1 to 4 weighted frames (with their rates: :func:`frames_with_rates`).
     grid : Grid
         The source's grid (the arrays' spatial shape).
     names : iterable of str
@@ -262,11 +297,15 @@ def pack_frames(terms: FrameTerms, grid: Grid, names: Iterable[str], *, dtype: D
         raise FieldError(f"a field source must give 1 to {MAX_FRAMES} frames (weight, arrays), got {n}")
     flat: dict[str, list[np.ndarray]] = {n: [] for n in names}
     weights = np.zeros(MAX_FRAMES)
+    rates = np.zeros(MAX_FRAMES)
     for k, item in enumerate(terms):
         try:
-            w, arrays = item
+            w, *rate, arrays = item
             frame = [arrays[n] for n in names]
             w = float(w)
+            if len(rate) > 1:
+                raise ValueError(f"{len(item)} items")
+            rates[k] = float(rate[0]) if rate else 0.0
         except (TypeError, ValueError, KeyError) as exc:
             raise FieldError(
                 f"frame {k} of the field source must be (weight, {{{', '.join(map(repr, names))}: array}}), "
@@ -284,4 +323,32 @@ def pack_frames(terms: FrameTerms, grid: Grid, names: Iterable[str], *, dtype: D
     for n in names:
         views = [a if a.dtype == dtype else _readonly(a.astype(dtype)) for a in flat[n]]
         packed[n] = tuple(views[k] if k < nterms else views[0] for k in range(MAX_FRAMES))
-    return Frames(packed, weights, nterms, dtype)
+    return Frames(packed, weights, nterms, dtype, rates)
+
+
+def frames_with_rates(source: FieldSource, time: float | None, names: Sequence[str], *, npoints: int | None = None):
+    """The frames, weights and time-derivative weights of ``source`` at ``time`` (``frames_at(..., rates=True)``).
+
+    Returns
+    -------
+    list of (weight, rate, dict)
+        See :meth:`FieldSource.frames_at`; ``[(1.0, 0.0, arrays)]`` for a steady source.
+
+    Raises
+    ------
+    FieldError
+        A transient source that cannot give its time derivative (its
+        ``frames_at`` takes no ``rates=``).
+    """
+    try:
+        terms = source.frames_at(time, names, npoints=npoints, rates=True)
+    except TypeError as exc:
+        if "rates" not in str(exc):
+            raise
+        if not source.is_transient:
+            return [(w, 0.0, a) for w, a in source.frames_at(time, names, npoints=npoints)]
+        raise FieldError(
+            f"the field source {type(source).__name__} gives no time derivative (its frames_at takes no rates=); "
+            "the material derivative Du/Dt needs one: implement frames_at(..., rates=True)"
+        ) from None
+    return terms

@@ -95,20 +95,31 @@ def wrap_time(t: float, t0: float, period: float) -> float:
     return t0 + r
 
 
-def linear_weights(t: float, ta: float, tb: float) -> tuple[float, float]:
+def linear_weights(t: float, ta: float, tb: float, derivative: bool = False) -> tuple[float, float]:
     """Weights ``(1 - w, w)`` of the frames at ``ta`` and ``tb`` at time ``t``.
+
+    With ``derivative`` the weights of the time derivative of the blend,
+    ``(-1/h, 1/h)`` [1/time], ``h = tb - ta``.
 
     Notes
     -----
     ``w = (t - ta) / (tb - ta)``.
     """
+    if derivative:
+        return -1.0 / (tb - ta), 1.0 / (tb - ta)
     w = (t - ta) / (tb - ta)
     return 1.0 - w, w
 
 
-def quadratic_weights(t: float, nodes: Sequence[float]) -> tuple[float, float, float]:
-    """Lagrange weights of the quadratic through three nodes at time ``t``."""
+def quadratic_weights(t: float, nodes: Sequence[float], derivative: bool = False) -> tuple[float, float, float]:
+    """Lagrange weights of the quadratic through three nodes at time ``t`` (of its time derivative with ``derivative``)."""
     t0, t1, t2 = nodes
+    if derivative:
+        return (
+            ((t - t1) + (t - t2)) / ((t0 - t1) * (t0 - t2)),
+            ((t - t0) + (t - t2)) / ((t1 - t0) * (t1 - t2)),
+            ((t - t0) + (t - t1)) / ((t2 - t0) * (t2 - t1)),
+        )
     return (
         (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2)),
         (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2)),
@@ -123,7 +134,7 @@ def _tangent_weights(tm: float, t: float, tp: float) -> tuple[float, float, floa
     return -h1 / (h0 * (h0 + h1)), (h1 - h0) / (h0 * h1), h0 / (h1 * (h0 + h1))
 
 
-def hermite_weights(t: float, nodes: Sequence[float]) -> tuple[float, float, float, float]:
+def hermite_weights(t: float, nodes: Sequence[float], derivative: bool = False) -> tuple[float, float, float, float]:
     """Weights on four frames of the non-uniform Catmull–Rom cubic at ``t``.
 
     Parameters
@@ -132,6 +143,9 @@ def hermite_weights(t: float, nodes: Sequence[float]) -> tuple[float, float, flo
         Time in ``[nodes[1], nodes[2]]`` [time].
     nodes : 4 floats
         Strictly increasing times ``t_{k-1}, t_k, t_{k+1}, t_{k+2}``.
+    derivative : bool
+        Give the weights of the cubic's time derivative instead [1/time]
+        (the basis functions below differentiated, divided by ``h``; they sum to 0).
 
     Notes
     -----
@@ -156,10 +170,16 @@ def hermite_weights(t: float, nodes: Sequence[float]) -> tuple[float, float, flo
     s = (t - ta) / h
     s2 = s * s
     s3 = s2 * s
-    h00 = 2 * s3 - 3 * s2 + 1
-    h10 = s3 - 2 * s2 + s
-    h01 = -2 * s3 + 3 * s2
-    h11 = s3 - s2
+    if derivative:  # d/dt = (1/h) d/ds of the basis
+        h00 = (6 * s2 - 6 * s) / h
+        h10 = (3 * s2 - 4 * s + 1) / h
+        h01 = (-6 * s2 + 6 * s) / h
+        h11 = (3 * s2 - 2 * s) / h
+    else:
+        h00 = 2 * s3 - 3 * s2 + 1
+        h10 = s3 - 2 * s2 + s
+        h01 = -2 * s3 + 3 * s2
+        h11 = s3 - s2
     a0, a1, a2 = _tangent_weights(tm, ta, tb)  # m_k on F_{k-1}, F_k, F_{k+1}
     b0, b1, b2 = _tangent_weights(ta, tb, tp)  # m_{k+1} on F_k, F_{k+1}, F_{k+2}
     return (
@@ -170,24 +190,27 @@ def hermite_weights(t: float, nodes: Sequence[float]) -> tuple[float, float, flo
     )
 
 
-def cubic_weights(t: float, nodes: Sequence[float | None]) -> tuple[float, float, float, float]:
+def cubic_weights(
+    t: float, nodes: Sequence[float | None], derivative: bool = False
+) -> tuple[float, float, float, float]:
     """Weights of the cubic at ``t`` on the four ``nodes``; a missing end node is ``None``.
 
     With both outer nodes present this is :func:`hermite_weights`; with one
     missing (the end of a non-periodic sequence) it is the quadratic through
     the three nodes there (its weight 0 on the missing node); with both
-    missing, the linear blend of the middle two.
+    missing, the linear blend of the middle two.  ``derivative`` gives the
+    weights of the time derivative of the same curve.
     """
     tm, ta, tb, tp = nodes
     if tm is not None and tp is not None:
-        return hermite_weights(t, (tm, ta, tb, tp))
+        return hermite_weights(t, (tm, ta, tb, tp), derivative)
     if tm is None and tp is not None:
-        w = quadratic_weights(t, (ta, tb, tp))
+        w = quadratic_weights(t, (ta, tb, tp), derivative)
         return 0.0, w[0], w[1], w[2]
     if tm is not None and tp is None:
-        w = quadratic_weights(t, (tm, ta, tb))
+        w = quadratic_weights(t, (tm, ta, tb), derivative)
         return w[0], w[1], w[2], 0.0
-    wa, wb = linear_weights(t, ta, tb)
+    wa, wb = linear_weights(t, ta, tb, derivative)
     return 0.0, wa, wb, 0.0
 
 
@@ -409,6 +432,53 @@ class TimeAxis:
         if nxt is not None:
             out.append((nxt[1], wp))
         return _merge([(f, w) for f, w in out if w != 0.0])
+
+    def rate_terms(self, t: float, method: TimeInterpolation | None = None) -> list[tuple[int, float, float]]:
+        """``[(frame, weight, rate), ...]``: the blend at ``t`` and the weights of its time derivative.
+
+        The weights are those of :meth:`terms` (a frame time gives weight
+        exactly 1 on its frame, the others 0); the rates [1/time] are the
+        derivatives of the same weights in time, so ``sum rate_k F_k`` is
+        ``dF/dt`` of the blended field, consistent with the method and the
+        periodic wrap (which shifts time, so it leaves rates unchanged).  They
+        sum to 0.  At a frame time the linear blend has a kink: the rate is
+        that of the interval starting there (ending there, at the last frame
+        of a non-periodic sequence).  A single frame, or a time held at an end
+        (``extrapolation="hold"``), has rate 0.
+        """
+        method = self.method if method is None else check_option("time_interpolation", method, TimeInterpolation)
+        tw = self.locate(t)
+        k, s = self.interval(tw)
+        held = self.period is None and not (
+            self.times[0] - self.range_tol <= float(t) <= self.times[-1] + self.range_tol
+        )
+        if held or (self.period is None and self._m == 1):
+            return [(self.node(k)[1], 1.0, 0.0)]
+        if s == 0.0:  # at a frame time: evaluate exactly there, on the interval starting (or ending) there
+            last = self.period is None and k == self._m - 1
+            tw = self.node(k)[0]
+            if last:
+                k -= 1
+        ta, fa = self.node(k)
+        tb, fb = self.node(k + 1)
+        if method == "linear":
+            nodes = list(zip((fa, fb), linear_weights(tw, ta, tb), linear_weights(tw, ta, tb, True)))
+        else:
+            prev = self.node(k - 1)
+            nxt = self.node(k + 2)
+            times = (None if prev is None else prev[0], ta, tb, None if nxt is None else nxt[0])
+            frames = (None if prev is None else prev[1], fa, fb, None if nxt is None else nxt[1])
+            nodes = [
+                (f, w, r)
+                for f, w, r in zip(frames, cubic_weights(tw, times), cubic_weights(tw, times, True))
+                if f is not None
+            ]
+        seen: dict[int, list[float]] = {}
+        for f, w, r in nodes:
+            acc = seen.setdefault(f, [0.0, 0.0])
+            acc[0] += w
+            acc[1] += r
+        return [(f, w, r) for f, (w, r) in seen.items() if w != 0.0 or r != 0.0]
 
     def neighbours(self, t: float, method: TimeInterpolation | None = None) -> tuple[int, int]:
         """Nodes ``(first, last)`` of the unrolled sequence used at ``t`` (for prefetching)."""

@@ -14,7 +14,7 @@ from numba import njit
 
 from ._jit import SCALAR
 
-__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3"]
+__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3", "lerp_grad", "tri1_grad", "tri_c_grad"]
 
 
 @njit(**SCALAR)
@@ -67,5 +67,46 @@ def tri_c(a, c, b, ox, oy, oz, fx, fy, fz):
     b4 = b + ox
     b6 = b4 + oy
     return lerp(
+        a[b, c], a[b + oz, c], a[b2, c], a[b2 + oz, c], a[b4, c], a[b4 + oz, c], a[b6, c], a[b6 + oz, c], fx, fy, fz
+    )
+
+
+@njit(**SCALAR)
+def lerp_grad(c000, c001, c010, c011, c100, c101, c110, c111, fx, fy, fz):
+    """The trilinear value of 8 corners (as :func:`lerp`, bit for bit) and its derivatives in cell units.
+
+    Returns ``(value, d/dfx, d/dfy, d/dfz)``: the exact partial derivatives
+    of the trilinear blend with respect to its weights (divide by the
+    spacing for physical derivatives).
+    """
+    gz = 1.0 - fz
+    gy = 1.0 - fy
+    gx = 1.0 - fx
+    v00 = gz * c000 + fz * c001
+    v01 = gz * c010 + fz * c011
+    v10 = gz * c100 + fz * c101
+    v11 = gz * c110 + fz * c111
+    a = gy * v00 + fy * v01
+    b = gy * v10 + fy * v11
+    dz = gx * (gy * (c001 - c000) + fy * (c011 - c010)) + fx * (gy * (c101 - c100) + fy * (c111 - c110))
+    return (1.0 - fx) * a + fx * b, b - a, gx * (v01 - v00) + fx * (v11 - v10), dz
+
+
+@njit(**SCALAR)
+def tri1_grad(a, b, ox, oy, oz, fx, fy, fz):
+    """Trilinear value and cell-unit derivatives of the flat ``(ncells,)`` array ``a`` (:func:`lerp_grad`)."""
+    b2 = b + oy
+    b4 = b + ox
+    b6 = b4 + oy
+    return lerp_grad(a[b], a[b + oz], a[b2], a[b2 + oz], a[b4], a[b4 + oz], a[b6], a[b6 + oz], fx, fy, fz)
+
+
+@njit(**SCALAR)
+def tri_c_grad(a, c, b, ox, oy, oz, fx, fy, fz):
+    """Trilinear value and cell-unit derivatives of column ``c`` of the flat ``(ncells, C)`` array ``a``."""
+    b2 = b + oy
+    b4 = b + ox
+    b6 = b4 + oy
+    return lerp_grad(
         a[b, c], a[b + oz, c], a[b2, c], a[b2 + oz, c], a[b4, c], a[b4 + oz, c], a[b6, c], a[b6 + oz, c], fx, fy, fz
     )

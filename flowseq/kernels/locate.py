@@ -21,7 +21,14 @@ Along an axis with origin ``o``, spacing ``h`` and ``N`` cells:
   to be inside up to rounding);
 - the **trilinear** cell is ``i = floor(t)``, ``t = (p - o)/h - 0.5``, with
   weight ``t - i`` on cell ``i + 1``; held at the outermost centre in the
-  half cells next to the faces and on an axis with one cell (:func:`axis_lerp`).
+  half cells next to the faces and on an axis with one cell (:func:`axis_lerp`);
+- the **gradient** cell is the pair ``i, i + 1`` with ``i = floor(t)``
+  clamped to ``0..N-2``, and the weight ``t - i`` clamped to ``0..1``
+  (:func:`axis_cell`): in the interior the trilinear cell itself; in a half
+  cell next to a face, the outermost full cell with the weight at its end,
+  so the value is the held value of the trilinear rule (bit for bit) and
+  the difference along the axis is the slope of that outermost cell; on an
+  axis with one cell, that cell with step 0 (slope 0).
 """
 
 from __future__ import annotations
@@ -33,7 +40,17 @@ from numba import njit
 
 from ._jit import JIT, SCALAR
 
-__all__ = ["axis_bin", "axis_bin_clamped", "axis_lerp", "locate", "bin_of", "cell_of", "bin_points"]
+__all__ = [
+    "axis_bin",
+    "axis_bin_clamped",
+    "axis_lerp",
+    "axis_cell",
+    "locate",
+    "locate_cell",
+    "bin_of",
+    "cell_of",
+    "bin_points",
+]
 
 
 @njit(**SCALAR)
@@ -74,6 +91,54 @@ def axis_lerp(p, o, h, n):
         return n - 1, 0, 0.0
     i = int(math.floor(t))
     return i, 1, t - i
+
+
+@njit(**SCALAR)
+def axis_cell(p, o, h, n):
+    """Lower cell, step (0 or 1) and clamped weight of the *gradient* cell along an axis.
+
+    ``i = floor(t)`` clamped to ``0..n-2`` (``t = (p - o)/h - 0.5``) and the
+    weight ``t - i`` clamped to ``0..1``: equal to :func:`axis_lerp` inside
+    the centres; in the half cells next to the faces the outermost full cell
+    (weight 0 or 1 there, so the value is the held one).  One cell: ``(0, 0,
+    0.0)``.  NaN gives cell 0.
+    """
+    if n == 1:
+        return 0, 0, 0.0
+    t = (p - o) / h - 0.5
+    if not t > 0.0:
+        return 0, 1, 0.0
+    if not t < n - 1:
+        return n - 2, 1, 1.0
+    i = int(math.floor(t))
+    return i, 1, t - i
+
+
+@njit(**SCALAR)
+def locate_cell(x, y, z, geom):
+    """``(ok, base, ox, oy, oz, cx, cy, cz)``: the gradient cell of a point (:func:`axis_cell`) in the window.
+
+    As :func:`locate` in trilinear mode, except in the half cells next to
+    the grid's faces, where the cell is the outermost full cell (its
+    weights 0 or 1 along that axis): the trilinear value there is the same,
+    and the cell's corners also give the slope along the axis.
+    """
+    o = geom[0]
+    h = geom[1]
+    big = geom[2]
+    off = geom[3]
+    n = geom[4]
+    ix, sx, cx = axis_cell(x, o[0], h[0], big[0])
+    iy, sy, cy = axis_cell(y, o[1], h[1], big[1])
+    iz, sz, cz = axis_cell(z, o[2], h[2], big[2])
+    ix -= off[0]
+    iy -= off[1]
+    iz -= off[2]
+    if not (ix >= 0 and iy >= 0 and iz >= 0 and ix + sx < n[0] and iy + sy < n[1] and iz + sz < n[2]):
+        return False, 0, 0, 0, 0, 0.0, 0.0, 0.0
+    ny = n[1]
+    nz = n[2]
+    return True, (ix * ny + iy) * nz + iz, sx * ny * nz, sy * nz, sz, cx, cy, cz
 
 
 @njit(**SCALAR)

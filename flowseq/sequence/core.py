@@ -226,8 +226,13 @@ class FlowSequence:
         return self._axis.terms(time)
 
     def frames_at(
-        self, time: float | None, names: Iterable[str] | None = None, *, npoints: int | None = None
-    ) -> list[tuple[float, dict[str, np.ndarray]]]:
+        self,
+        time: float | None,
+        names: Iterable[str] | None = None,
+        *,
+        npoints: int | None = None,
+        rates: bool = False,
+    ) -> list[tuple[float, dict[str, np.ndarray]]] | list[tuple[float, float, dict[str, np.ndarray]]]:
         """The weighted frames whose sum is the field at ``time`` (the field-source protocol).
 
         Parameters
@@ -239,6 +244,10 @@ class FlowSequence:
         npoints : int, optional
             How many points (particles) the caller will sample; with
             ``blend="auto"`` it decides where the frames are blended.
+        rates : bool
+            Also give the weights of the time derivative: triples ``(weight,
+            rate, arrays)`` from :meth:`~flowseq.time_interp.TimeAxis.rate_terms`
+            (the frames are then never blended on the grid here).
 
         Returns
         -------
@@ -265,6 +274,8 @@ class FlowSequence:
         make the same choice for the same particles and agree bit for bit.
         """
         names = self._names(names)
+        if rates:
+            return self._rate_frames(time, names)
         terms = self._axis.terms(time)
         frames = self._cache.get_many(f for f, _ in terms)
         self._prefetch_next(float(time), terms)
@@ -281,6 +292,18 @@ class FlowSequence:
         if self.time_interpolation == "cubic" and DENSITY in names and len(terms) > 1:
             rho = self._linear_rho(time)
             for _, d in out:
+                d[DENSITY] = rho
+        return out
+
+    def _rate_frames(self, time, names) -> list[tuple[float, float, dict[str, np.ndarray]]]:
+        """``frames_at(..., rates=True)``: the frames with their weights and rates (cubic: density linear)."""
+        terms = self._axis.rate_terms(time)
+        frames = self._cache.get_many(f for f, _, _ in terms)
+        self._prefetch_next(float(time), [(f, w) for f, w, _ in terms])
+        out = [(w, r, {n: frames[f][n] for n in names}) for f, w, r in terms]
+        if self.time_interpolation == "cubic" and DENSITY in names and len(terms) > 1:
+            rho = self._linear_rho(time)
+            for _, _, d in out:
                 d[DENSITY] = rho
         return out
 
