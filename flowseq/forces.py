@@ -326,6 +326,14 @@ class FluidForces:
         if not self.source.is_transient:
             self._frames = self._pack(frames_with_rates(self.source, None, self._names))
 
+    @classmethod
+    def from_drag(cls, drag: DragForce, **terms) -> FluidForces:
+        """The ``FluidForces`` over the field, law and options of ``drag``, with the given ``terms`` keywords."""
+        if not isinstance(drag, DragForce):
+            raise FlowseqError(f"from_drag needs a flowseq.DragForce, got {type(drag).__name__}")
+        field, model = drag._args
+        return cls(field, model, **drag._options, **terms)
+
     def __reduce__(self):
         """Pickled as its constructor arguments, like :class:`~flowseq.DragForce`."""
         return (_rebuild, (self._args, self._options))

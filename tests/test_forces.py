@@ -152,9 +152,7 @@ def test_solid_body_rotation_pressure_gradient_magnus_torque(rng):
     np.testing.assert_allclose(f["pressure_gradient"], RHO * vol * centripetal, rtol=1e-10, atol=1e-20)
     d = 2 * rad[:, None]
     w_rel = np.array([0.0, 0.0, om]) - wp  # half the vorticity minus the particle's rotation
-    np.testing.assert_allclose(
-        f["magnus"], np.pi / 8 * RHO * d**3 * np.cross(w_rel, uf - vel), rtol=1e-9, atol=1e-22
-    )
+    np.testing.assert_allclose(f["magnus"], np.pi / 8 * RHO * d**3 * np.cross(w_rel, uf - vel), rtol=1e-9, atol=1e-22)
     re_r = np.linalg.norm(w_rel, axis=1) * (2 * rad) ** 2 / NU
     assert re_r.max() < 32  # the Stokes range
     np.testing.assert_allclose(f["torque"], np.pi * RHO * NU * d**3 * w_rel, rtol=1e-10)
@@ -171,9 +169,7 @@ def test_pressure_field_matches_the_velocity_form_in_rotation():
     rad = np.full(len(pos), 5e-4)
     args = (pos, np.zeros_like(pos), rad)
     vel = flowseq.FluidForces(ds, LAW, region=REGION, pressure_gradient="velocity").compute(*args)
-    fld = flowseq.FluidForces(ds, LAW, region=REGION, pressure_gradient="field", kinematic_pressure=True).compute(
-        *args
-    )
+    fld = flowseq.FluidForces(ds, LAW, region=REGION, pressure_gradient="field", kinematic_pressure=True).compute(*args)
     np.testing.assert_allclose(fld["pressure_gradient"], vel["pressure_gradient"], rtol=1e-9, atol=1e-20)
     dyn = flowseq.FluidForces(ds, LAW, region=REGION, pressure_gradient="field").compute(*args)
     np.testing.assert_allclose(dyn["pressure_gradient"] * RHO, fld["pressure_gradient"], rtol=1e-12)
@@ -367,3 +363,52 @@ def test_pickle_and_repr():
         np.testing.assert_array_equal(back.compute(*args)[k], v)
     assert "SaffmanMei()" in repr(ff) and "torque=True" in repr(ff)
     assert flowseq.SaffmanMei() == flowseq.SaffmanMei() and flowseq.RubinowKeller() != flowseq.OesterleDinh()
+
+
+# -- flowseq drag ------------------------------------------------------------------------------------
+
+
+def test_cli_drag_writes_each_term(tmp_path, capsys):
+    import pandas as pd
+    import xarray as xr
+
+    from flowseq.cli import main
+
+    x, _, _ = centres()
+    flowseq.write_field(field(shear(2.0), p=0.5 * x), tmp_path / "u.nc")
+    parts = tmp_path / "p.csv"
+    parts.write_text("x,y,z,vx,vy,vz,radius\n0.1,0.3,0.25,0,0,0,0.001\n0.4,-0.2,0.2,0.1,0,0,0.002\n")
+    model = ["--fluid_viscosity", str(NU), "--fluid_density", str(RHO)]
+    terms = ["--lift", "saffman_mei", "--magnus", "oesterle_dinh", "--pressure-gradient", "field"]
+    terms += ["--kinematic-pressure", "--added-mass", "0.5", "--torque"]
+    out = tmp_path / "f.csv"
+    assert main(["drag", str(tmp_path / "u.nc"), str(parts), "-o", str(out), *model, *terms]) == 0
+    table = pd.read_csv(out)
+    pos = table[["x", "y", "z"]].to_numpy()
+    ref = flowseq.FluidForces(
+        field(shear(2.0), p=0.5 * x),
+        LAW,
+        region=REGION,
+        lift=flowseq.SaffmanMei(),
+        magnus=flowseq.OesterleDinh(),
+        pressure_gradient="field",
+        kinematic_pressure=True,
+        added_mass=0.5,
+        torque=True,
+    ).compute(pos, [[0, 0, 0], [0.1, 0, 0]], [1e-3, 2e-3])
+    np.testing.assert_allclose(table[["fx", "fy", "fz"]], ref["total"], rtol=1e-12)
+    np.testing.assert_allclose(table[["lift_fx", "lift_fy", "lift_fz"]], ref["lift"], rtol=1e-12)
+    np.testing.assert_allclose(
+        table[["pressure_gradient_fx", "pressure_gradient_fy", "pressure_gradient_fz"]],
+        ref["pressure_gradient"],
+        rtol=1e-12,
+    )
+    np.testing.assert_allclose(table[["tx", "ty", "tz"]], ref["torque"], rtol=1e-12)
+    nc = tmp_path / "f.nc"
+    assert main(["drag", str(tmp_path / "u.nc"), str(parts), "-o", str(nc), *model, "--pressure-gradient"]) == 0
+    with xr.open_dataset(nc) as ds:
+        assert {"fx", "drag_fx", "pressure_gradient_fz"} <= set(ds.data_vars) and "lift_fx" not in ds
+    assert (
+        main(["drag", str(tmp_path / "u.nc"), str(parts), "-o", str(tmp_path / "g.csv"), *model, "--magnus", "x"]) == 2
+    )
+    assert "invalid choice" in capsys.readouterr().err

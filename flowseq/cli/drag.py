@@ -14,6 +14,7 @@ from .options import (
     open_field,
     refuse_existing,
 )
+from .terms import add_term_options, fluid_forces
 
 __all__ = ["add_parser", "run"]
 
@@ -33,6 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_read_options(p)
     add_sequence_options(p)
     add_model_options(p)
+    add_term_options(p)
     p.add_argument("--force", action="store_true", help="overwrite OUTPUT if it exists")
     p.set_defaults(func=run)
 
@@ -50,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         check_forces_target(path, args.force)
     field = open_field(args.field, args)
     drag = drag_force(field, args)
+    drag = fluid_forces(drag, args) or drag  # with terms: a dict, each term its own columns
     pos, vel, rad = read_particles(args.particles)
     if hasattr(field, "times") and not args.time:
         raise UserError(f"{args.field} is a transient sequence: give the time(s) with --time T")

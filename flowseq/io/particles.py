@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -122,7 +123,7 @@ def _scan_particle_file(path: Path, header_line: int, names: list[str], comma: b
 def write_forces(
     path: str | os.PathLike,
     positions: ArrayLike,
-    forces: ArrayLike,
+    forces: ArrayLike | Mapping[str, ArrayLike],
     *,
     force: bool = False,
     time: float | None = None,
@@ -139,7 +140,11 @@ def write_forces(
         ``x, y, z, fx, fy, fz`` over the dimension ``particle`` (and a scalar
         ``time``).
     positions, forces : (N, 3) array_like
-        [length], [force].
+        [length], [force].  ``forces`` may also be the dict of
+        :meth:`flowseq.FluidForces.compute`: ``"total"`` is then written as
+        ``fx, fy, fz`` and every other entry as its own columns
+        (``drag_fx, drag_fy, drag_fz``, ``lift_fx``, ..., the torque as
+        ``tx, ty, tz``).
     force : bool
         Overwrite an existing file.
     time : float, optional
@@ -154,10 +159,17 @@ def write_forces(
     """
     p = check_forces_target(path, force)
     pos = np.asarray(positions, dtype=np.float64)
-    f = np.asarray(forces, dtype=np.float64)
-    if pos.ndim != 2 or pos.shape[1] != 3 or f.shape != pos.shape:
-        raise FlowseqError(f"positions and forces must both have shape (N, 3), got {pos.shape} and {f.shape}")
-    columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "fx": f[:, 0], "fy": f[:, 1], "fz": f[:, 2]}
+    terms = dict(forces) if isinstance(forces, Mapping) else {"total": forces}
+    if "total" not in terms:
+        raise FlowseqError(f"forces given as a dict need a 'total' entry (FluidForces.compute's), got {sorted(terms)}")
+    columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2]}
+    for name in ["total"] + [n for n in terms if n != "total"]:
+        f = np.asarray(terms[name], dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 3 or f.shape != pos.shape:
+            raise FlowseqError(f"positions and forces must both have shape (N, 3), got {pos.shape} and {f.shape}")
+        prefix = "t" if name == "torque" else "f" if name == "total" else f"{name}_f"
+        for k, axis in enumerate("xyz"):
+            columns[prefix + axis] = f[:, k]
     with atomic_output(p, force=force) as tmp:
         if p.suffix.lower() == ".csv":
             import pandas as pd
@@ -202,7 +214,13 @@ def _write_forces_netcdf(
             nc.createDimension("particle", len(columns["x"]))
             for name, values in columns.items():
                 var = nc.createVariable(name, "f8", ("particle",), fill_value=False)
-                var.setncatts({"long_name": names[name], "units": units[name]})
+                long_name, unit = names.get(name), units.get(name)
+                if long_name is None:  # a term of FluidForces: NAME_fx ..., or the torque tx ty tz
+                    torque = name in ("tx", "ty", "tz")
+                    what = "fluid torque" if torque else name[:-3].replace("_", " ") + " force"
+                    long_name = f"{what} on the particle, {name[-1]} component"
+                    unit = f"{force_units} {length_units}" if torque else force_units
+                var.setncatts({"long_name": long_name, "units": unit})
                 if name == "z":
                     var.setncattr("positive", "up")
                 if time is not None:
