@@ -45,7 +45,7 @@ from ..status import MESH_CHECK, NEGATIVE_RADIUS, NONFINITE, OK, OUTSIDE_REGION,
 from ._jit import BLOCK_SIZE, JIT, twins
 from .args import unpack
 from .gather import tri1, tri1_grad
-from .gradient import KIN_DT, KIN_G, KIN_SIZE, KIN_U, kinematics, scale_gradient
+from .gradient import COR_SIZE, KIN_DT, KIN_G, KIN_SIZE, KIN_U, gather_corners, kinematics
 from .laws import drag_factor
 from .locate import locate
 from .regions import inside
@@ -83,33 +83,36 @@ _AUX = 7
 
 @njit(**JIT)
 def _gather(start, stop, pos, frames, params, terms, kin, aux, status):
-    """Phase 1: kinematics (:mod:`.gradient`), drag velocity, density and pressure gradient of a block."""
+    """Phase 1: kinematics (:mod:`.gradient`), drag velocity, density and pressure gradient of a block.
+
+    First a lean loop of reads (the cell corners, blended in time, and the
+    density and pressure), then the arithmetic on the gathered block.
+    """
     (u0, u1, u2, u3), (r0, r1, r2, r3), (p0, p1, p2, p3) = frames
     geom, tw, nframes, _, _, phys, flags = unpack(params)
     interp, use_rho = flags[0], flags[1]
     h = geom[1]
+    inv_h = (1.0 / h[0], 1.0 / h[1], 1.0 / h[2])
     rw = (terms[0], terms[1], terms[2], terms[3])
     pfield = int(terms[6]) == 2
     rates = terms[10] != 0.0
     w0, w1, w2, w3 = tw
+    cor = np.empty((stop - start, COR_SIZE))
     for i in range(start, stop):
         j = i - start
         x = np.float64(pos[i, 0])
         y = np.float64(pos[i, 1])
         z = np.float64(pos[i, 2])
-        ok, b, ox, oy, oz, cx, cy, cz = kinematics(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, rates, kin, j)
+        ok, b, ox, oy, oz, cx, cy, cz = gather_corners(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, rates, cor, j)
         for c in range(_AUX):
             aux[j, c] = 0.0
         if not ok:
             status[i] = OUTSIDE_WINDOW
             continue
         status[i] = OK
-        scale_gradient(kin, j, h)
-        bb = locate(x, y, z, geom, False)[1]
-        for c in range(3):
-            if interp:
-                aux[j, c] = kin[j, KIN_U + c]
-            else:
+        bb = b if interp else locate(x, y, z, geom, False)[1]
+        if not interp:
+            for c in range(3):
                 v = w0 * u0[bb, c]
                 if nframes > 1:
                     v += w1 * u1[bb, c]
@@ -149,9 +152,16 @@ def _gather(start, stop, pos, frames, params, terms, kin, aux, status):
                     if nframes > 3:
                         _, ax, ay, az = tri1_grad(p3, b, ox, oy, oz, cx, cy, cz)
                         gx, gy, gz = gx + w3 * ax, gy + w3 * ay, gz + w3 * az
-            aux[j, 4] = gx / h[0]
-            aux[j, 5] = gy / h[1]
-            aux[j, 6] = gz / h[2]
+            aux[j, 4] = gx * inv_h[0]
+            aux[j, 5] = gy * inv_h[1]
+            aux[j, 6] = gz * inv_h[2]
+    for i in range(start, stop):
+        j = i - start
+        kinematics(cor, j, inv_h, rates, kin)
+        if interp:
+            aux[j, 0] = kin[j, KIN_U]
+            aux[j, 1] = kin[j, KIN_U + 1]
+            aux[j, 2] = kin[j, KIN_U + 2]
 
 
 @njit(**JIT)

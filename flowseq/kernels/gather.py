@@ -14,7 +14,7 @@ from numba import njit
 
 from ._jit import SCALAR
 
-__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3", "lerp_grad", "tri1_grad", "tri_c_grad"]
+__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3", "lerp_grad", "tri1_grad"]
 
 
 @njit(**SCALAR)
@@ -99,14 +99,3 @@ def tri1_grad(a, b, ox, oy, oz, fx, fy, fz):
     b4 = b + ox
     b6 = b4 + oy
     return lerp_grad(a[b], a[b + oz], a[b2], a[b2 + oz], a[b4], a[b4 + oz], a[b6], a[b6 + oz], fx, fy, fz)
-
-
-@njit(**SCALAR)
-def tri_c_grad(a, c, b, ox, oy, oz, fx, fy, fz):
-    """Trilinear value and cell-unit derivatives of column ``c`` of the flat ``(ncells, C)`` array ``a``."""
-    b2 = b + oy
-    b4 = b + ox
-    b6 = b4 + oy
-    return lerp_grad(
-        a[b, c], a[b + oz, c], a[b2, c], a[b2 + oz, c], a[b4, c], a[b4 + oz, c], a[b6, c], a[b6 + oz, c], fx, fy, fz
-    )

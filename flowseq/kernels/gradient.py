@@ -10,10 +10,13 @@ are those of the held value; on an axis with one cell it is 0.  So it is
 exact for a linear field everywhere, boundary half cells included, and
 continuous across the outermost centres.
 
-:func:`kinematics` adds one point's blended values into a row of a scratch
-array with the layout :data:`KIN_U` (velocity, 3), :data:`KIN_G` (gradient
-``du_i/dx_j`` row-major, 9, in physical units once :func:`scale_gradient`
-ran), :data:`KIN_DT` (``du/dt`` from the rate weights, 3).  The kernel of
+:func:`gather_corners` reads a point's cell corners, blended in time with
+the weights (and the rates), into a row of a scratch array -- a lean loop of
+random reads, so that a kernel can gather a whole block first and keep many
+cache misses in flight (see :mod:`.drag`); :func:`kinematics` then turns
+the row into the layout :data:`KIN_U` (velocity, 3), :data:`KIN_G`
+(gradient ``du_i/dx_j`` row-major, 9), :data:`KIN_DT` (``du/dt`` from the
+rate weights, 3).  The kernel of
 :func:`flowseq.sample_gradient` is :data:`gradient`.
 """
 
@@ -27,62 +30,129 @@ from numba import njit, prange
 from ..status import NONFINITE, OK, OUTSIDE_GRID, OUTSIDE_WINDOW
 from ._jit import BLOCK_SIZE, JIT, SCALAR, twins
 from .args import unpack
-from .gather import tri_c_grad
+from .gather import lerp, lerp_grad
 from .locate import locate_cell
 
-__all__ = ["KIN_U", "KIN_G", "KIN_DT", "KIN_SIZE", "kin_frame", "kinematics", "scale_gradient", "gradient"]
+__all__ = ["KIN_U", "KIN_G", "KIN_DT", "KIN_SIZE", "COR_SIZE", "gather_corners", "kinematics", "gradient"]
 
 KIN_U = 0
 KIN_G = 3
 KIN_DT = 12
 #: columns of a kinematics row
 KIN_SIZE = 15
+#: columns of a corner row: 8 corners x 3 components blended with the weights, the same with the
+#: rates, then the cell weights (cx, cy, cz)
+COR_SIZE = 51
+_COR_RATE = 24
+_COR_F = 48
 
 
 @njit(**SCALAR)
-def kin_frame(a, b, ox, oy, oz, cx, cy, cz, w, r, kin, j):
-    """Add frame ``a``'s velocity and gradient (weight ``w``) and its rate term (weight ``r``) to ``kin[j]``."""
+def _add_corners(a, b, ox, oy, oz, w, r, rates, cor, j):
+    """Add ``w`` (and ``r``, with ``rates``) times the 8 corners x 3 components of ``a`` to ``cor[j]``."""
+    b1 = b + oz
+    b2 = b + oy
+    b3 = b2 + oz
+    b4 = b + ox
+    b5 = b4 + oz
+    b6 = b4 + oy
+    b7 = b6 + oz
     for c in range(3):
-        v, dx, dy, dz = tri_c_grad(a, c, b, ox, oy, oz, cx, cy, cz)
-        kin[j, KIN_U + c] += w * v
-        kin[j, KIN_G + 3 * c] += w * dx
-        kin[j, KIN_G + 3 * c + 1] += w * dy
-        kin[j, KIN_G + 3 * c + 2] += w * dz
-        kin[j, KIN_DT + c] += r * v
+        k = 8 * c
+        v0, v1, v2, v3 = a[b, c], a[b1, c], a[b2, c], a[b3, c]
+        v4, v5, v6, v7 = a[b4, c], a[b5, c], a[b6, c], a[b7, c]
+        cor[j, k] += w * v0
+        cor[j, k + 1] += w * v1
+        cor[j, k + 2] += w * v2
+        cor[j, k + 3] += w * v3
+        cor[j, k + 4] += w * v4
+        cor[j, k + 5] += w * v5
+        cor[j, k + 6] += w * v6
+        cor[j, k + 7] += w * v7
+        if rates:
+            k += _COR_RATE
+            cor[j, k] += r * v0
+            cor[j, k + 1] += r * v1
+            cor[j, k + 2] += r * v2
+            cor[j, k + 3] += r * v3
+            cor[j, k + 4] += r * v4
+            cor[j, k + 5] += r * v5
+            cor[j, k + 6] += r * v6
+            cor[j, k + 7] += r * v7
 
 
 @njit(**SCALAR)
-def kinematics(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, rates, kin, j):
-    """Row ``j`` of ``kin``: blended velocity, gradient (cell units) and ``du/dt`` at a point.
+def gather_corners(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, rates, cor, j):
+    """Row ``j`` of ``cor``: the time-blended corners of the gradient cell of a point (a lean gather).
 
     Returns ``(ok, base, ox, oy, oz, cx, cy, cz)`` of the gradient cell
     (:func:`~flowseq.kernels.locate.locate_cell`); the row is zero when
     ``ok`` is False (a cell outside the window).  ``rates`` False skips the
-    rate sums (a steady field: ``du/dt = 0``).
+    rate sums (a steady field: ``du/dt = 0``).  The trilinear blend is
+    linear in the corners, so blending the corners in time and then
+    interpolating is the blend of the frames' interpolants; with one frame of
+    weight 1 the corners are the stored values exactly.
     """
-    for c in range(KIN_SIZE):
-        kin[j, c] = 0.0
+    for c in range(COR_SIZE):
+        cor[j, c] = 0.0
     ok, b, ox, oy, oz, cx, cy, cz = locate_cell(x, y, z, geom)
     if not ok:
         return ok, b, ox, oy, oz, cx, cy, cz
-    r0 = rw[0] if rates else 0.0
-    kin_frame(u0, b, ox, oy, oz, cx, cy, cz, tw[0], r0, kin, j)
+    cor[j, _COR_F] = cx
+    cor[j, _COR_F + 1] = cy
+    cor[j, _COR_F + 2] = cz
+    _add_corners(u0, b, ox, oy, oz, tw[0], rw[0], rates, cor, j)
     if nframes > 1:
-        kin_frame(u1, b, ox, oy, oz, cx, cy, cz, tw[1], rw[1], kin, j)
+        _add_corners(u1, b, ox, oy, oz, tw[1], rw[1], rates, cor, j)
         if nframes > 2:
-            kin_frame(u2, b, ox, oy, oz, cx, cy, cz, tw[2], rw[2], kin, j)
+            _add_corners(u2, b, ox, oy, oz, tw[2], rw[2], rates, cor, j)
             if nframes > 3:
-                kin_frame(u3, b, ox, oy, oz, cx, cy, cz, tw[3], rw[3], kin, j)
+                _add_corners(u3, b, ox, oy, oz, tw[3], rw[3], rates, cor, j)
     return ok, b, ox, oy, oz, cx, cy, cz
 
 
 @njit(**SCALAR)
-def scale_gradient(kin, j, h):
-    """Turn row ``j``'s gradient from cell units into ``du_i/dx_j`` (divide column ``j`` by the spacing)."""
+def kinematics(cor, j, inv_h, rates, kin):
+    """Row ``j`` of ``kin`` from row ``j`` of ``cor``: velocity, ``du_i/dx_j`` and ``du/dt``."""
+    cx = cor[j, _COR_F]
+    cy = cor[j, _COR_F + 1]
+    cz = cor[j, _COR_F + 2]
     for c in range(3):
-        kin[j, KIN_G + 3 * c] /= h[0]
-        kin[j, KIN_G + 3 * c + 1] /= h[1]
-        kin[j, KIN_G + 3 * c + 2] /= h[2]
+        k = 8 * c
+        v, dx, dy, dz = lerp_grad(
+            cor[j, k],
+            cor[j, k + 1],
+            cor[j, k + 2],
+            cor[j, k + 3],
+            cor[j, k + 4],
+            cor[j, k + 5],
+            cor[j, k + 6],
+            cor[j, k + 7],
+            cx,
+            cy,
+            cz,
+        )
+        kin[j, KIN_U + c] = v
+        kin[j, KIN_G + 3 * c] = dx * inv_h[0]
+        kin[j, KIN_G + 3 * c + 1] = dy * inv_h[1]
+        kin[j, KIN_G + 3 * c + 2] = dz * inv_h[2]
+        dt = 0.0
+        if rates:
+            k += _COR_RATE
+            dt = lerp(
+                cor[j, k],
+                cor[j, k + 1],
+                cor[j, k + 2],
+                cor[j, k + 3],
+                cor[j, k + 4],
+                cor[j, k + 5],
+                cor[j, k + 6],
+                cor[j, k + 7],
+                cx,
+                cy,
+                cz,
+            )
+        kin[j, KIN_DT + c] = dt
 
 
 @njit(**JIT)
@@ -98,7 +168,9 @@ def _gradient_block(start, stop, pts, frames, params, rates, out, status):
     h = geom[1]
     hi = geom[5]
     rw = (rates[0], rates[1], rates[2], rates[3])
+    inv_h = (1.0 / h[0], 1.0 / h[1], 1.0 / h[2])
     kin = np.empty((1, KIN_SIZE))
+    cor = np.empty((1, COR_SIZE))
     nbad = 0
     nout = 0
     nwin = 0
@@ -120,12 +192,12 @@ def _gradient_block(start, stop, pts, frames, params, rates, out, status):
         ):
             code = OUTSIDE_GRID
             nout += 1
-        ok = kinematics(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, False, kin, 0)[0]
+        ok = gather_corners(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, False, cor, 0)[0]
+        kinematics(cor, 0, inv_h, False, kin)
         if code == OK and not ok:
             code = OUTSIDE_WINDOW
             nwin += 1
         status[i] = code
-        scale_gradient(kin, 0, h)
         for a in range(3):
             for b in range(3):
                 out[i, a, b] = kin[0, KIN_G + 3 * a + b] if code == OK else math.nan
