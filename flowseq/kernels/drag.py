@@ -41,7 +41,7 @@ from numba import njit, prange
 from ..status import MESH_CHECK, NEGATIVE_RADIUS, NONFINITE, OK, OUTSIDE_REGION, OUTSIDE_WINDOW
 from ._jit import BLOCK_SIZE, JIT, SCALAR, twins
 from .args import unpack
-from .gather import bin3, tri1, tri3
+from .gather import bin3, blend1, tri3
 from .laws import drag_factor
 from .locate import locate
 from .mrf import mrf_frame, mrf_params, rotate
@@ -131,22 +131,7 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
         out_u[i, 1] = uy
         out_u[i, 2] = uz
         if use_rho:
-            if interp:
-                rho = w0 * tri1(r0, b, ox, oy, oz, fx, fy, fz)
-                if nframes > 1:
-                    rho += w1 * tri1(r1, b, ox, oy, oz, fx, fy, fz)
-                    if nframes > 2:
-                        rho += w2 * tri1(r2, b, ox, oy, oz, fx, fy, fz)
-                        if nframes > 3:
-                            rho += w3 * tri1(r3, b, ox, oy, oz, fx, fy, fz)
-            else:
-                rho = w0 * r0[b]
-                if nframes > 1:
-                    rho += w1 * r1[b]
-                    if nframes > 2:
-                        rho += w2 * r2[b]
-                        if nframes > 3:
-                            rho += w3 * r3[b]
+            rho = blend1(r0, r1, r2, r3, tw, nframes, interp, b, ox, oy, oz, fx, fy, fz)
             out_rho[i - rho_off] = rho
 
 

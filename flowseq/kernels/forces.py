@@ -44,7 +44,7 @@ from numba import njit, prange
 from ..status import MESH_CHECK, NEGATIVE_RADIUS, NONFINITE, OK, OUTSIDE_REGION, OUTSIDE_WINDOW
 from ._jit import BLOCK_SIZE, JIT, twins
 from .args import unpack
-from .gather import tri1, tri1_grad
+from .gather import blend1, tri1_grad
 from .gradient import COR_SIZE, KIN_DT, KIN_G, KIN_SIZE, KIN_U, gather_corners, kinematics
 from .laws import drag_factor
 from .locate import locate
@@ -123,22 +123,7 @@ def _gather(start, stop, pos, frames, params, terms, kin, aux, status):
                 aux[j, c] = v
         rho = phys[1]
         if use_rho:
-            if interp:
-                rho = w0 * tri1(r0, b, ox, oy, oz, cx, cy, cz)
-                if nframes > 1:
-                    rho += w1 * tri1(r1, b, ox, oy, oz, cx, cy, cz)
-                    if nframes > 2:
-                        rho += w2 * tri1(r2, b, ox, oy, oz, cx, cy, cz)
-                        if nframes > 3:
-                            rho += w3 * tri1(r3, b, ox, oy, oz, cx, cy, cz)
-            else:
-                rho = w0 * r0[bb]
-                if nframes > 1:
-                    rho += w1 * r1[bb]
-                    if nframes > 2:
-                        rho += w2 * r2[bb]
-                        if nframes > 3:
-                            rho += w3 * r3[bb]
+            rho = blend1(r0, r1, r2, r3, tw, nframes, interp, bb, ox, oy, oz, cx, cy, cz)
         aux[j, 3] = rho
         if pfield:
             _, gx, gy, gz = tri1_grad(p0, b, ox, oy, oz, cx, cy, cz)

@@ -14,7 +14,7 @@ from numba import njit
 
 from ._jit import SCALAR
 
-__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3", "lerp_grad", "tri1_grad"]
+__all__ = ["lerp", "tri3", "tri1", "tri_c", "bin3", "lerp_grad", "tri1_grad", "blend1"]
 
 
 @njit(**SCALAR)
@@ -99,3 +99,25 @@ def tri1_grad(a, b, ox, oy, oz, fx, fy, fz):
     b4 = b + ox
     b6 = b4 + oy
     return lerp_grad(a[b], a[b + oz], a[b2], a[b2 + oz], a[b4], a[b4 + oz], a[b6], a[b6 + oz], fx, fy, fz)
+
+
+@njit(**SCALAR)
+def blend1(r0, r1, r2, r3, tw, nframes, interp, b, ox, oy, oz, fx, fy, fz):
+    """The time blend ``sum_k tw[k] r_k`` of up to 4 scalar frames at a located point (trilinear, or bin ``b``)."""
+    if interp:
+        v = tw[0] * tri1(r0, b, ox, oy, oz, fx, fy, fz)
+        if nframes > 1:
+            v += tw[1] * tri1(r1, b, ox, oy, oz, fx, fy, fz)
+            if nframes > 2:
+                v += tw[2] * tri1(r2, b, ox, oy, oz, fx, fy, fz)
+                if nframes > 3:
+                    v += tw[3] * tri1(r3, b, ox, oy, oz, fx, fy, fz)
+        return v
+    v = tw[0] * r0[b]
+    if nframes > 1:
+        v += tw[1] * r1[b]
+        if nframes > 2:
+            v += tw[2] * r2[b]
+            if nframes > 3:
+                v += tw[3] * r3[b]
+    return v

@@ -32,6 +32,7 @@ from ._jit import BLOCK_SIZE, JIT, SCALAR, twins
 from .args import unpack
 from .gather import lerp, lerp_grad
 from .locate import locate_cell
+from .sample import point_code
 
 __all__ = ["KIN_U", "KIN_G", "KIN_DT", "KIN_SIZE", "COR_SIZE", "gather_corners", "kinematics", "gradient"]
 
@@ -178,20 +179,9 @@ def _gradient_block(start, stop, pts, frames, params, rates, out, status):
         x = np.float64(pts[i, 0])
         y = np.float64(pts[i, 1])
         z = np.float64(pts[i, 2])
-        code = OK
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            code = NONFINITE
-            nbad += 1
-        elif (
-            x < o[0] - tol[0]
-            or x > hi[0] + tol[0]
-            or y < o[1] - tol[1]
-            or y > hi[1] + tol[1]
-            or z < o[2] - tol[2]
-            or z > hi[2] + tol[2]
-        ):
-            code = OUTSIDE_GRID
-            nout += 1
+        code = point_code(x, y, z, o, hi, tol)
+        nbad += code == NONFINITE
+        nout += code == OUTSIDE_GRID
         ok = gather_corners(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, False, cor, 0)[0]
         kinematics(cor, 0, inv_h, False, kin)
         if code == OK and not ok:

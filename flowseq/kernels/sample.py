@@ -8,12 +8,29 @@ import numpy as np
 from numba import njit, prange
 
 from ..status import NONFINITE, OK, OUTSIDE_GRID, OUTSIDE_WINDOW
-from ._jit import BLOCK_SIZE, JIT, twins
+from ._jit import BLOCK_SIZE, JIT, SCALAR, twins
 from .args import unpack
 from .gather import tri_c
 from .locate import locate
 
-__all__ = ["sample"]
+__all__ = ["sample", "point_code"]
+
+
+@njit(**SCALAR)
+def point_code(x, y, z, o, hi, tol):
+    """``OK``, ``NONFINITE`` or ``OUTSIDE_GRID`` (beyond ``o .. hi`` by more than ``tol``) for a sampling point."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return NONFINITE
+    if (
+        x < o[0] - tol[0]
+        or x > hi[0] + tol[0]
+        or y < o[1] - tol[1]
+        or y > hi[1] + tol[1]
+        or z < o[2] - tol[2]
+        or z > hi[2] + tol[2]
+    ):
+        return OUTSIDE_GRID
+    return OK
 
 
 @njit(**JIT)
@@ -37,20 +54,9 @@ def _sample_block(start, stop, pts, frames, params, out, status):
         x = np.float64(pts[i, 0])
         y = np.float64(pts[i, 1])
         z = np.float64(pts[i, 2])
-        code = OK
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            code = NONFINITE
-            nbad += 1
-        elif (
-            x < o[0] - tol[0]
-            or x > hi[0] + tol[0]
-            or y < o[1] - tol[1]
-            or y > hi[1] + tol[1]
-            or z < o[2] - tol[2]
-            or z > hi[2] + tol[2]
-        ):
-            code = OUTSIDE_GRID
-            nout += 1
+        code = point_code(x, y, z, o, hi, tol)
+        nbad += code == NONFINITE
+        nout += code == OUTSIDE_GRID
         ok, b, ox, oy, oz, fx, fy, fz = locate(x, y, z, geom, interp)
         if code == OK and not ok:
             code = OUTSIDE_WINDOW
