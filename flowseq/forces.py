@@ -408,7 +408,7 @@ class FluidForces:
             if any(counts):
                 tally = np.zeros(N_CODES, dtype=np.int64)
                 tally[[OUTSIDE_WINDOW, NONFINITE, NEGATIVE_RADIUS, MESH_CHECK]] = counts
-                self.drag._raise_status(tally, status, pos, vel, rad, t)
+                self.drag.raise_for_status(tally, status, pos, vel, rad, t)
         return out, (cpl if coupling else None), status
 
     def compute(
