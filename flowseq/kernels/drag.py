@@ -264,8 +264,9 @@ def _fluid_block(start, stop, pos, frames, params, mrf, out_u, out_rho, status):
     geom, tw, nframes, (rcode, rp), _, phys, flags = unpack(params)
     interp, use_rho, want_rho = flags[0], flags[1], flags[2]
     rho_const = phys[1]
+    off = start - start  # an int64, not the literal 0: the drag pass's gather_block serves this pass too
     gather_block(
-        start, stop, pos, frames, tw, nframes, geom, interp, use_rho and want_rho, mrf, out_u, out_rho, 0, status
+        start, stop, pos, frames, tw, nframes, geom, interp, use_rho and want_rho, mrf, out_u, out_rho, off, status
     )
     nwin = 0
     nbad = 0
