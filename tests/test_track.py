@@ -165,7 +165,8 @@ def test_outside_the_region_only_gravity_acts():
     region = Block(-1, 1, -1, 1, -1, 1)
     drag = _still_drag(SchillerNaumann(fluid_viscosity=NU, fluid_density=RHO_F), region)
     x0 = np.array([[0.0, 0.0, 0.5], [5.0, 0.0, 0.5]])  # the second is outside
-    ds = track(drag, x0, None, 1e-4, 2500.0, t_end=0.3, dt=0.01)
+    # on_exit="continue": the default became "stop" (issue 13); this test is about the particle that goes on
+    ds = track(drag, x0, None, 1e-4, 2500.0, t_end=0.3, dt=0.01, on_exit="continue")
     t = ds["time"].values
     np.testing.assert_allclose(ds["z"].values[1], 0.5 - 0.5 * G * t**2, rtol=1e-12)
     assert ds["z"].values[0, -1] > 0.5 - 0.1  # the drag slows the first one to ~0.023 m/s

@@ -5,15 +5,32 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .options import UserError, add_read_options, add_sequence_options, is_sequence, open_field, refuse_existing
+from .options import (
+    UserError,
+    add_command,
+    add_read_options,
+    add_sequence_options,
+    is_sequence,
+    open_field,
+    refuse_existing,
+)
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``convert`` on the subcommand set ``sub``."""
-    p = sub.add_parser(
-        "convert", help="text/CSV field, a sequence, an OpenFOAM case or a VTK series -> NetCDF (.nc) or HDF5 (.h5)"
+    p = add_command(
+        sub,
+        "convert",
+        "text/CSV field, a sequence, an OpenFOAM case or a VTK series -> NetCDF (.nc) or HDF5 (.h5)",
+        "Convert a field file (text, CSV, NetCDF, HDF5), a whole sequence, an OpenFOAM case or a VTK series\n"
+        "to one NetCDF or HDF5 file.  A text/CSV field needs a grid: --region with --binsize, or none when its\n"
+        "points are a lattice's centres.",
+        [
+            "flowseq convert data_samples/steady_U.txt U.nc --region 0 0.32 0 0.32 0 0.16 --binsize 0.02",
+            "flowseq convert data_samples/vortex.seq vortex.nc --periodic",
+        ],
     )
     p.add_argument(
         "input",

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from .options import (
     UserError,
+    add_command,
     add_model_options,
     add_read_options,
     add_sequence_options,
@@ -21,8 +22,20 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``drag`` on the subcommand set ``sub``."""
-    p = sub.add_parser("drag", help="drag forces on the particles of a CSV file")
-    p.add_argument("field", metavar="FIELD_OR_SEQUENCE")
+    p = add_command(
+        sub,
+        "drag",
+        "drag forces on the particles of a CSV file",
+        "Compute the drag force on each particle of a CSV file (columns x y z vx vy vz radius) in a field,\n"
+        "at one or several times of a sequence; options named as on the DEM fix dragforce/field page.",
+        [
+            "flowseq drag data_samples/steady_U.nc particles.csv -o forces.csv --fluid_viscosity 1e-6 "
+            "--fluid_density 1000",
+            "flowseq drag data_samples/vortex.seq particles.csv -o forces.nc --time 0.25 --periodic "
+            "--fluid_viscosity 1e-6 --fluid_density 1000",
+        ],
+    )
+    p.add_argument("field", metavar="FIELD_OR_SEQUENCE", help="field file (text, CSV, NetCDF, HDF5) or sequence file")
     p.add_argument("particles", metavar="PARTICLES.csv", help="CSV with columns x y z vx vy vz radius")
     p.add_argument("-o", "--output", required=True, help="forces: .csv or .nc")
     p.add_argument(

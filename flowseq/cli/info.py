@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import argparse
 
-from .options import add_read_options, add_sequence_options, open_field
+from .options import add_command, add_read_options, add_sequence_options, open_field
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``info`` on the subcommand set ``sub``."""
-    p = sub.add_parser("info", help="describe a field or a sequence")
+    p = add_command(
+        sub,
+        "info",
+        "describe a field or a sequence",
+        "Print the grid, the times and period, the variables and their ranges, and the memory per frame.",
+        ["flowseq info data_samples/vortex.seq", "flowseq info data_samples/steady_U.nc"],
+    )
     p.add_argument("file", help="field file, sequence file, OpenFOAM case directory, VTK file or .pvd/.series")
     add_read_options(p)
     add_sequence_options(p)

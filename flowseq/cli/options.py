@@ -4,8 +4,10 @@ Every subcommand module (:mod:`~flowseq.cli.convert`, ...) builds its parser
 from the option groups here and turns the parsed options into library calls
 with the helpers here.  A user mistake (a :class:`UserError`, any
 :class:`~flowseq.errors.FlowseqError`, a missing file) is printed by
-:func:`run` as one line ``flowseq: error: ...`` on stderr, with exit status
-:data:`EXIT_USAGE` and no traceback.
+:func:`run` as ``flowseq: error: ...`` on stderr (one line, plus an indented
+quoted context for a script line), with exit status :data:`EXIT_USAGE` and
+no traceback; library messages are put in command-line terms on the way
+(:mod:`flowseq.cli.messages`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
 from ..errors import FlowseqError
+from .messages import error_lines, in_cli_terms, usage_message
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -28,6 +31,7 @@ __all__ = [
     "EXIT_USAGE",
     "UserError",
     "Parser",
+    "add_command",
     "add_grid_options",
     "add_read_options",
     "add_sequence_options",
@@ -56,18 +60,47 @@ class UserError(Exception):
 
 
 class Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (no usage block)."""
+    """An argument parser whose errors are one line (no usage block), with a suggestion and the right ``--help``."""
 
     def error(self, message: str) -> NoReturn:
-        raise UserError(f"{self.prog}: {message} (see {self.prog} --help)")
+        raise UserError(usage_message(message, self.prog, self._option_string_actions))
+
+    def parse_args(self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None):
+        """As argparse's, but an unknown option is reported by the subcommand it was given to."""
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            self._command_parser(ns).error("unrecognized arguments: " + " ".join(extras))
+        return ns
+
+    def _command_parser(self, ns: argparse.Namespace) -> argparse.ArgumentParser:
+        """The parser of the subcommand ``ns`` chose (this one if none)."""
+        for action in self._subparsers._group_actions if self._subparsers else ():
+            chosen = action.choices.get(getattr(ns, action.dest, None) or "")
+            if chosen is not None:
+                return chosen
+        return self
+
+
+def add_command(sub: argparse._SubParsersAction, name: str, summary: str, description: str, examples: Sequence[str]):
+    """A subcommand parser whose ``--help`` has a ``description`` and ``examples`` (shell lines)."""
+    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples)
+    return sub.add_parser(
+        name,
+        help=summary,
+        description=description,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 # -- option groups -------------------------------------------------------------
 
 
-def add_grid_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
-    """``--region`` and ``--binsize``: the grid of a text/CSV input."""
-    g = p.add_argument_group("grid (text/CSV input)")
+def add_grid_options(
+    p: argparse.ArgumentParser, *, required: bool = False, title: str = "grid (text/CSV input)"
+) -> None:
+    """``--region`` and ``--binsize``: the grid of a text/CSV input (``title``: the help group's name)."""
+    g = p.add_argument_group(title)
     g.add_argument(
         "--region",
         nargs=6,
@@ -136,9 +169,19 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--Cd", "--cd", dest="cd", type=float, help="drag coefficient for const_Cd")
     g.add_argument(
-        "--fluid_viscosity", "--fluid-viscosity", dest="fluid_viscosity", type=float, help="kinematic viscosity"
+        "--fluid_viscosity",
+        "--fluid-viscosity",
+        dest="fluid_viscosity",
+        type=float,
+        help="kinematic viscosity (required; 0 for the Newton regime)",
     )
-    g.add_argument("--fluid_density", "--fluid-density", dest="fluid_density", type=float, help="fluid density")
+    g.add_argument(
+        "--fluid_density",
+        "--fluid-density",
+        dest="fluid_density",
+        type=float,
+        help="fluid density (required unless --use_density_field)",
+    )
     g.add_argument("--sphericity", type=float, help="particle sphericity for haider_levenspiel (default 1)")
     g.add_argument(
         "--drag-region",
@@ -163,7 +206,13 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="use the rho_fluid field instead of --fluid_density",
     )
-    g.add_argument("--check_mesh", "--check-mesh", dest="check_mesh", action="store_true")
+    g.add_argument(
+        "--check_mesh",
+        "--check-mesh",
+        dest="check_mesh",
+        action="store_true",
+        help="refuse particles larger than the smallest bin (as the DEM fix's check_mesh)",
+    )
 
 
 # -- options -> library arguments ------------------------------------------------------
@@ -353,8 +402,11 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
             parser.print_help()
             return EXIT_USAGE
         return args.func(args)
-    except (UserError, FlowseqError) as exc:
-        print(f"flowseq: error: {_one_line(exc)}", file=sys.stderr)
+    except UserError as exc:
+        print("\n".join(error_lines(str(exc))), file=sys.stderr)
+        return EXIT_USAGE
+    except FlowseqError as exc:
+        print("\n".join(error_lines(in_cli_terms(str(exc)))), file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:  # any refusal of the operating system: one line naming the path
         from ..io._atomic import os_reason
@@ -365,7 +417,3 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("flowseq: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from .options import (
     UserError,
+    add_command,
     add_model_options,
     add_read_options,
     add_sequence_options,
@@ -15,6 +16,9 @@ from .options import (
 )
 
 __all__ = ["add_parser", "run"]
+
+#: the options the bundled sample takes (where its outputs go); any other needs a field or a script
+_SAMPLE_OPTIONS = ("quiet", "force", "output", "plot", "vtk", "output_every")
 
 #: the options that describe the drag (and its field): a script's fix line sets them instead
 _MODEL_OPTIONS = (
@@ -26,8 +30,28 @@ _MODEL_OPTIONS = (
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``track`` on the subcommand set ``sub``."""
-    p = sub.add_parser("track", help="move particles through a field (no arguments: the bundled sample)")
-    p.add_argument("field", nargs="?", metavar="FIELD_OR_SEQUENCE")
+    p = add_command(
+        sub,
+        "track",
+        "move particles through a field (no arguments: the bundled sample)",
+        "Move one-way coupled particles through a steady or transient field under drag, gravity and\n"
+        "buoyancy, and write their trajectories to NetCDF (and a picture, ParaView files).  The drag comes\n"
+        "from the model options, or from the fix line of a DEM --script.  With no arguments (or only output\n"
+        "options): the bundled sample, sand grains settling through moving vortices, with new output names.\n"
+        "Particles that leave the drag region stop there (--on-exit continue: they fall on under gravity).",
+        [
+            "flowseq track",
+            "flowseq track --plot sample.png -o sample.nc --force",
+            "flowseq track --script data_samples/vortex.in --t-end 2 --dt 0.005 -n 500 -o sand.nc --plot sand.png",
+            "flowseq track data_samples/steady_U.nc --fluid_viscosity 1e-6 --fluid_density 1000 --t-end 1 --dt 0.01",
+        ],
+    )
+    p.add_argument(
+        "field",
+        nargs="?",
+        metavar="FIELD_OR_SEQUENCE",
+        help="field file (text, CSV, NetCDF, HDF5) or sequence file; none (and no --script): the bundled sample",
+    )
     p.add_argument("--script", help="DEM input script with region and fix dragforce/field[/transient] lines")
     add_read_options(p)
     add_sequence_options(p)
@@ -57,22 +81,27 @@ def _add_track_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--particle-density", type=float, default=2500.0, help="particle density (default 2500)")
     g.add_argument("--t-start", type=float, default=0.0, help="start time (default 0)")
-    g.add_argument("--t-end", type=float, help="end time")
-    g.add_argument("--dt", type=float, help="time step (stable for any dt: the drag is integrated exponentially)")
+    g.add_argument("--t-end", type=float, help="end time (required, except for the bundled sample)")
+    g.add_argument(
+        "--dt",
+        type=float,
+        help="time step (required, except for the bundled sample; stable for any dt: the drag is integrated "
+        "exponentially)",
+    )
     g.add_argument(
         "--gravity",
         nargs=3,
         type=float,
         default=(0.0, 0.0, -9.81),
         metavar=("GX", "GY", "GZ"),
-        help="(default 0 0 -9.81)",
+        help="gravitational acceleration (default 0 0 -9.81)",
     )
     g.add_argument("--buoyancy", action="store_true", help="add buoyancy -rho_f V g")
     g.add_argument(
         "--on-exit",
-        choices=("continue", "stop"),
-        default="continue",
-        help="particles leaving the drag region go on under gravity, or stop there",
+        choices=("stop", "continue"),
+        default="stop",
+        help="particles leaving the drag region stop there (default), or go on under gravity (continue)",
     )
     g = p.add_argument_group("scaling out")
     g.add_argument(
@@ -87,7 +116,9 @@ def _add_track_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("outputs")
     g.add_argument("-o", "--output", help="trajectory NetCDF file (default: <input name>_tracks.nc)")
     g.add_argument("--output-every", type=int, default=1, help="record every k-th step (default 1)")
-    g.add_argument("--plot", metavar="PNG", help="draw the trajectories over a field slice (needs matplotlib)")
+    g.add_argument(
+        "--plot", metavar="PNG", help="draw the trajectories over a slice of the fluid speed (needs matplotlib)"
+    )
     g.add_argument("--vtk", metavar="DIR", help="write ParaView particle files (.vtp + .pvd) into DIR")
 
 
@@ -95,19 +126,32 @@ def run(args: argparse.Namespace) -> int:
     """Track from a field or a script; with neither (and no other option), run the bundled sample."""
     from ..tracking import run_sample
 
+    _check_plot(args.plot)
     if args.field is None and args.script is None:
-        changed = _changed_options(args, ignore=("quiet", "force"))
+        changed = _changed_options(args, ignore=_SAMPLE_OPTIONS)
         if changed:
             raise UserError(
                 f"give a FIELD_OR_SEQUENCE or --script for {', '.join(changed)}; "
-                "'flowseq track' with no arguments runs the bundled sample"
+                "'flowseq track' with no arguments (or only -o, --plot, --vtk, --output-every, --force, -q) "
+                "runs the bundled sample"
             )
-        summary = run_sample(".", progress=not args.quiet)
+        outputs = dict(output=args.output, vtk=args.vtk, plot=args.plot)
+        if args.output_every != 1:
+            outputs["output_every"] = args.output_every
+        summary = run_sample(".", force=args.force, progress=not args.quiet, **outputs)
         print(summary["text"])
         return 0
     if args.field is not None and args.script is not None:
         raise UserError("give a FIELD_OR_SEQUENCE or --script, not both")
     return _track_configured(args)
+
+
+def _check_plot(plot: str | None) -> None:
+    """``--plot`` without matplotlib is refused before the run, not after it."""
+    from ..tracking.plot import MATPLOTLIB_HINT, has_matplotlib
+
+    if plot and not has_matplotlib():
+        raise UserError(f"--plot needs matplotlib, which is not installed: {MATPLOTLIB_HINT}")
 
 
 def _changed_options(args: argparse.Namespace, *, ignore=(), only=None) -> list[str]:
@@ -195,12 +239,17 @@ def _track_configured(args: argparse.Namespace) -> int:
             scheduler=args.dask, n_workers=args.dask_workers, chunk_size=args.dask_chunk, **options,
         )  # fmt: skip
     else:
+        from .._firstrun import warm_up
+
+        physics = {k: options[k] for k in ("gravity", "buoyancy", "on_exit")}
+        warm_up(drag, pos, vel, rad, args.particle_density, t_start=args.t_start, t_end=args.t_end, dt=args.dt,
+                fluid=bool(args.plot), **physics)  # fmt: skip
         ds = track(drag, pos, vel, rad, args.particle_density, vtk=args.vtk, **options)
     z = ds["z"].values
+    length, tunit = ds["z"].attrs.get("units", "m"), ds["time"].attrs.get("units", "s")
     print(
-        f"tracked {ds.sizes['trajectory']} particles from t = {args.t_start:g} to {args.t_end:g} "
-        f"({ds.sizes['obs']} records); mean height change {float((z[:, -1] - z[:, 0]).mean()):.4g}; wrote {output}"
-        + (f", {args.plot}" if args.plot else "")
-        + (f", {args.vtk}/" if args.vtk else "")
+        f"tracked {ds.sizes['trajectory']} particles from t = {args.t_start:g} to {args.t_end:g} {tunit} "
+        f"({ds.sizes['obs']} records); mean height change {float((z[:, -1] - z[:, 0]).mean()):.4g} {length}; "
+        f"wrote {output}" + (f", {args.plot}" if args.plot else "") + (f", {args.vtk}/" if args.vtk else "")
     )
     return 0

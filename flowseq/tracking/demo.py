@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import FlowseqError, OutputExistsError
 from .loop import track
+from .plot import has_matplotlib
 from .seed import seed_particles
 from .summary import summarise, summary_text
 
@@ -92,7 +93,9 @@ def run_sample(
     force: bool = False,
     progress: bool = True,
     *,
-    plot: bool | None = None,
+    plot: bool | str | os.PathLike | None = None,
+    output: str | os.PathLike | None = None,
+    vtk: str | os.PathLike | None = None,
     **overrides: Any,
 ) -> dict:
     """Run the bundled transient sample: sand grains settling through moving vortices.
@@ -109,8 +112,14 @@ def run_sample(
         With an explicit ``name``: overwrite its outputs.
     progress : bool
         Show a progress bar.
-    plot : bool, optional
-        Draw ``NAME.png`` (default: when matplotlib is installed).
+    plot : bool or path, optional
+        Draw ``NAME.png`` (default: when matplotlib is installed; when it is
+        not, the summary says the plot was skipped and how to get it), or
+        the image file given.
+    output : path, optional
+        The trajectory file, instead of ``OUT_DIR/NAME.nc``.
+    vtk : path, optional
+        Also write ParaView files into this folder.
     **overrides
         Replace entries of :data:`SAMPLE_DEFAULTS` (``n_particles``,
         ``t_end``, ``dt``, ...).
@@ -121,9 +130,16 @@ def run_sample(
         ``output``, ``plot`` (path or None), ``n_particles``, ``n_steps``,
         ``n_obs``, ``t_end``, ``in_region`` (particles still suspended at
         the end), ``settled`` (stopped on the floor), ``left_elsewhere``,
-        ``mean_height_drop``, ``max_speed``, ``seconds``, ``sample`` (the
+        ``mean_height_drop``, ``max_speed``, ``seconds`` (the run, after
+        ``compile_seconds`` of compiling or loading the kernels),
+        ``plot_skipped`` (matplotlib missing), ``vtk``, ``sample`` (the
         sample folder) and ``text``: a short printable summary.
+
+    Before the run, the kernels it uses are compiled (or loaded from numba's
+    cache) by :func:`flowseq._firstrun.warm_up`, which says so on stderr when
+    they are compiled; the progress bar starts after that.
     """
+    from .._firstrun import warm_up
     from ..regions import Block
 
     unknown = set(overrides) - set(SAMPLE_DEFAULTS)
@@ -133,15 +149,20 @@ def run_sample(
     out = Path(out_dir)
     if not out.is_dir():
         raise OutputExistsError(f"output folder {out} does not exist")
+    skipped = plot is None and not has_matplotlib()
     if plot is None:
-        plot = _has_matplotlib()
+        plot = not skipped
     if name is None:
         name = _new_name(out, "flowseq_track_sample", (".nc", ".nc.part", ".png"))
-    nc_path = out / f"{name}.nc"
-    png_path = out / f"{name}.png" if plot else None
+    nc_path = Path(output) if output is not None else out / f"{name}.nc"
+    png_path = out / f"{name}.png" if plot is True else (Path(plot) if plot else None)
 
     drag = sample_drag()
     pos, _, rad = seed_particles(Block(*cfg["seed_block"]), int(cfg["n_particles"]), cfg["radius"], seed=cfg["seed"])
+    physics = dict(buoyancy=True, on_exit="stop")
+    compile_seconds = warm_up(
+        drag, pos, None, rad, cfg["particle_density"], t_end=cfg["t_end"], dt=cfg["dt"], fluid=True, **physics
+    )
     vel = drag.fluid_velocity(pos, time=0.0)
     clock = _time.perf_counter()
     ds = track(
@@ -152,13 +173,13 @@ def run_sample(
         cfg["particle_density"],
         t_end=cfg["t_end"],
         dt=cfg["dt"],
-        buoyancy=True,
         output=nc_path,
         output_every=cfg["output_every"],
         force=force,
         progress=progress,
         plot=png_path,
-        on_exit="stop",
+        vtk=vtk,
+        **physics,
     )
     seconds = _time.perf_counter() - clock
     end = summarise(ds, pos, drag.region)
@@ -172,15 +193,10 @@ def run_sample(
         "t_end": float(cfg["t_end"]),
         **{k: end[k] for k in ("in_region", "settled", "left_elsewhere", "mean_height_drop", "max_speed")},
         "seconds": seconds,
+        "compile_seconds": compile_seconds,
+        "plot_skipped": skipped,
+        "vtk": str(vtk) if vtk is not None else None,
         "sample": str(sample_dir()),
     }
     summary["text"] = summary_text(summary, cfg)
     return summary
-
-
-def _has_matplotlib() -> bool:
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        return False
-    return True

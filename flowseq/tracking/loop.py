@@ -49,7 +49,7 @@ def track(
     callback: Callable | None = None,
     flush_every: int = 10,
     units: tuple[str, str] = ("m", "s"),
-    on_exit: str = "continue",
+    on_exit: str = "stop",
 ) -> xr.Dataset:
     """Move one-way coupled particles through a field under drag, gravity and buoyancy.
 
@@ -110,11 +110,11 @@ def track(
         Recorded steps between syncs of the output file to disk.
     units : (str, str)
         Length and time units written into the file's ``units`` attributes.
-    on_exit : {"continue", "stop"}
-        What happens to a particle that leaves the drag region: it goes on
-        under gravity alone (``"continue"``), or it stops where it was first
-        seen outside, with zero velocity (``"stop"``: deposition on a floor,
-        escape through an outlet).  Either way the time it first left is
+    on_exit : {"stop", "continue"}
+        What happens to a particle that leaves the drag region: by default it
+        stops where it was first seen outside, with zero velocity (``"stop"``:
+        deposition on a floor, escape through an outlet), or it goes on
+        under gravity alone (``"continue"``).  Either way the time it first left is
         recorded in ``exit_time``.
 
     Returns

@@ -1,8 +1,10 @@
 """Optional pictures: particle trajectories drawn over a slice of the fluid speed.
 
 matplotlib is imported inside :func:`plot_trajectories` only (it is the
-``plot`` extra: ``pip install 'flowseq[plot]'``); no pyplot state is touched,
-so it works headless and inside other programs' figures.
+``plot`` extra: ``python -m pip install ".[plot]"`` in a checkout, or just
+matplotlib; :func:`has_matplotlib` says whether it is there); no pyplot state
+is touched, so it works headless and inside other programs' figures.  Axes
+and colour bars carry the units the trajectories record (SI by default).
 """
 
 from __future__ import annotations
@@ -19,9 +21,19 @@ from ..errors import FlowseqError
 if TYPE_CHECKING:
     from ..force import DragForce
 
-__all__ = ["plot_trajectories"]
+__all__ = ["plot_trajectories", "has_matplotlib", "MATPLOTLIB_HINT"]
 
 _AXES = ("x", "y", "z")
+
+#: how to get the plots
+MATPLOTLIB_HINT = "python -m pip install matplotlib (or '.[plot]' in a flowseq checkout)"
+
+
+def has_matplotlib() -> bool:
+    """Whether matplotlib can be imported (the plots need it)."""
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
 
 
 def _matplotlib():
@@ -29,9 +41,7 @@ def _matplotlib():
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError:
-        raise FlowseqError(
-            "plotting needs matplotlib, which is not installed: pip install 'flowseq[plot]' (or matplotlib)"
-        ) from None
+        raise FlowseqError(f"plotting needs matplotlib, which is not installed: {MATPLOTLIB_HINT}") from None
     return Figure, FigureCanvasAgg
 
 
@@ -92,17 +102,17 @@ def plot_trajectories(
     fig = Figure(figsize=(8, float(np.clip(6.4 * aspect + 1.2, 2.5, 8.0))), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
+    length, tunit = _units(trajectories)
+    n = trajectories.sizes.get("trajectory", 0)
     if box is not None:
-        _draw_field(fig, ax, drag, box, (ia, ib, ic), resolution, offset, time)
-    n, coloured = _draw_paths(ax, trajectories, plane, max_trajectories)
-    ax.set_xlabel(plane[0])
-    ax.set_ylabel(plane[1])
+        _draw_field(fig, ax, drag, box, (ia, ib, ic), resolution, offset, time, f"{length}/{tunit}", max(1, n))
+    coloured = _draw_paths(fig, ax, trajectories, plane, max_trajectories, length)
+    ax.set_xlabel(f"{plane[0]} [{length}]")
+    ax.set_ylabel(f"{plane[1]} [{length}]")
     ax.set_aspect("equal", adjustable="box")
     if title is None:
-        title = f"{n} trajectories" + (" (colour: radius)" if coloured else "")
-        if time is not None and drag is not None:
-            title += f", fluid speed at t = {time:g}"
-    ax.set_title(title)
+        title = _title(trajectories, drag, n, coloured, time, tunit)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower() or "png"
@@ -111,8 +121,44 @@ def plot_trajectories(
     return path
 
 
-def _draw_field(fig, ax, drag, box, axes: tuple[int, int, int], resolution: int, offset: float | None, time) -> None:
-    """The fluid speed and streamlines in the slice ``axes[2] = offset`` of the region's bounding box."""
+def _units(trajectories: xr.Dataset) -> tuple[str, str]:
+    """The length and time units the trajectories record (``m``, ``s`` when they say nothing)."""
+    length = trajectories["x"].attrs.get("units", "m") if "x" in trajectories else "m"
+    tunit = trajectories["time"].attrs.get("units", "s") if "time" in trajectories else "s"
+    return str(length), str(tunit)
+
+
+def _field_name(drag) -> str | None:
+    """The file the drag's field came from, if it says."""
+    source = getattr(drag, "source", None)
+    name = getattr(source, "source", None)
+    if name is None and getattr(source, "dataset", None) is not None:
+        name = source.dataset.encoding.get("source")
+    return Path(str(name)).name if name else None
+
+
+def _title(trajectories: xr.Dataset, drag, n: int, coloured: bool, time: float | None, tunit: str) -> str:
+    """``<field>: N trajectories, t = a to b s; fluid speed at t = b s``."""
+    title = f"{n} trajectories"
+    name = _field_name(drag)
+    if name:
+        title = f"{name}: {title}"
+    t = trajectories["time"].values if "time" in trajectories else np.empty(0)
+    if t.size:
+        title += f", t = {float(t[0]):g} to {float(t[-1]):g} {tunit}"
+    if coloured:
+        title += " (colour: radius)"
+    if time is not None and drag is not None:
+        title += f"; fluid speed at t = {time:g} {tunit}"
+    return title
+
+
+def _draw_field(fig, ax, drag, box, axes, resolution: int, offset: float | None, time, speed_unit: str, chunk: int):
+    """The fluid speed and streamlines in the slice ``axes[2] = offset`` of the region's bounding box.
+
+    The speed is sampled ``chunk`` points at a time: as many as the run
+    tracked, so the run's compiled kernels serve the picture too.
+    """
     ia, ib, ic = axes
     lo, hi = box
     span = hi - lo
@@ -127,11 +173,13 @@ def _draw_field(fig, ax, drag, box, axes: tuple[int, int, int], resolution: int,
     pts[:, ic] = 0.5 * (lo[ic] + hi[ic]) if offset is None else float(offset)
     inside = np.asarray(drag.region.contains(pts), dtype=bool)
     vel = np.full((A.size, 3), np.nan)
-    if inside.any():
-        vel[inside] = drag.fluid_velocity(pts[inside], time=time)
+    where = np.flatnonzero(inside)
+    for k in range(0, where.size, chunk):
+        idx = where[k : k + chunk]
+        vel[idx] = drag.fluid_velocity(np.ascontiguousarray(pts[idx]), time=time)
     speed = np.sqrt((vel**2).sum(axis=1)).reshape(A.shape)
     mesh = ax.pcolormesh(A, B, speed, shading="auto", cmap="Blues")
-    fig.colorbar(mesh, ax=ax, label="fluid speed", shrink=0.9)
+    fig.colorbar(mesh, ax=ax, label=f"fluid speed [{speed_unit}]", shrink=0.9)
     ua, ub = vel[:, ia].reshape(A.shape), vel[:, ib].reshape(A.shape)
     if np.isfinite(ua).any():
         ax.streamplot(
@@ -141,8 +189,8 @@ def _draw_field(fig, ax, drag, box, axes: tuple[int, int, int], resolution: int,
     ax.set_ylim(lo[ib], hi[ib])
 
 
-def _draw_paths(ax, trajectories: xr.Dataset, plane: str, max_trajectories: int) -> tuple[int, bool]:
-    """The projected paths (coloured by radius when radii differ); returns their number and whether coloured."""
+def _draw_paths(fig, ax, trajectories: xr.Dataset, plane: str, max_trajectories: int, length: str) -> bool:
+    """The projected paths (coloured by radius, with a colour bar, when radii differ); whether coloured."""
     pa = np.asarray(trajectories[plane[0]].transpose("trajectory", "obs").values)
     pb = np.asarray(trajectories[plane[1]].transpose("trajectory", "obs").values)
     n = pa.shape[0]
@@ -152,13 +200,26 @@ def _draw_paths(ax, trajectories: xr.Dataset, plane: str, max_trajectories: int)
         r = np.asarray(trajectories["radius"].values)[pick]
         span_r = np.ptp(r) if r.size else 0
         if span_r > 0:
-            import matplotlib
-
-            colour = matplotlib.colormaps["plasma"]((r - r.min()) / span_r * 0.85)
+            colour = _radius_colours(fig, ax, r, length)
     for j, i in enumerate(pick):
         ax.plot(pa[i], pb[i], lw=0.7, color=colour[j] if colour is not None else "C1")
     if pick.size:
         ax.plot(pa[pick, 0], pb[pick, 0], "k.", ms=2, label="start")
         ax.plot(pa[pick, -1], pb[pick, -1], "o", mfc="none", mec="k", ms=3, mew=0.5, label="end")
         ax.legend(loc="upper right", fontsize=7)
-    return n, colour is not None
+    return colour is not None
+
+
+def _radius_colours(fig, ax, r: np.ndarray, length: str) -> np.ndarray:
+    """One colour per radius, and the radius colour bar (in micro-units of ``length`` when that reads better)."""
+    import matplotlib
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    scale, unit = (1e6, f"µ{length}") if length == "m" and r.max() < 1e-3 else (1.0, length)
+    cmap = matplotlib.colormaps["plasma"].resampled(256)
+    norm = Normalize(r.min() * scale, r.max() * scale)
+    # the top of plasma is pale yellow, invisible on the speed's light blues: use 0..0.85 of it
+    shown = matplotlib.colors.ListedColormap(cmap(np.linspace(0.0, 0.85, 256)))
+    fig.colorbar(ScalarMappable(norm=norm, cmap=shown), ax=ax, label=f"particle radius [{unit}]", shrink=0.9)
+    return shown(norm(r * scale))

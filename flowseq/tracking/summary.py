@@ -57,10 +57,14 @@ def summarise(ds: xr.Dataset, start: np.ndarray, region: Region) -> dict:
 
 def summary_text(summary: dict, cfg: dict) -> str:
     """The printable summary of a run of the bundled sample (``summary`` as :func:`run_sample` returns it)."""
+    from .plot import MATPLOTLIB_HINT
+
+    compiled = summary.get("compile_seconds", 0.0)
     lines = [
         f"flowseq track: bundled sample {summary['sample']}/vortex.seq (periodic, moving vortices)",
-        f"  {summary['n_particles']} sand grains (r = {cfg['radius'][0] * 1e6:g}-{cfg['radius'][1] * 1e6:g} um), "
-        f"{summary['n_steps']} steps of dt = {cfg['dt']:g} s to t = {cfg['t_end']:g} s in {summary['seconds']:.1f} s",
+        f"  {summary['n_particles']} sand grains (r = {cfg['radius'][0] * 1e6:g}-{cfg['radius'][1] * 1e6:g} µm), "
+        f"{summary['n_steps']} steps of dt = {cfg['dt']:g} s to t = {cfg['t_end']:g} s in {summary['seconds']:.1f} s"
+        + (f" (+ {compiled:.1f} s compiling the kernels, once)" if compiled >= 1.0 else ""),
         f"  at the end: {summary['in_region']} suspended, {summary['settled']} settled on the floor, "
         f"{summary['left_elsewhere']} carried out; mean height drop {summary['mean_height_drop'] * 1000:.1f} mm, "
         f"max speed {summary['max_speed']:.3g} m/s",
@@ -68,4 +72,8 @@ def summary_text(summary: dict, cfg: dict) -> str:
     ]
     if summary["plot"]:
         lines.append(f"  plot: {summary['plot']}")
+    elif summary.get("plot_skipped"):
+        lines.append(f"  plot: skipped, matplotlib is not installed; to get it: {MATPLOTLIB_HINT}")
+    if summary.get("vtk"):
+        lines.append(f"  ParaView files: {summary['vtk']}/particles.pvd")
     return "\n".join(lines)

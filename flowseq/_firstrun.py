@@ -1,0 +1,120 @@
+"""The first run on a machine: say that the kernels are being compiled, compile what the run uses, before the run.
+
+numba compiles flowseq's kernels on their first call and keeps them in its
+on-disk cache; that first call takes seconds, and a progress bar started
+before it looks hung.  :func:`warm_up` runs one step of the run to come
+(same particles, same field, same kernels and types) before the run's own
+progress bar starts, and when the on-disk cache does not hold the kernels it
+uses, it first says so, once, on stderr (:func:`compile_notice`)::
+
+    flowseq: compiling flowseq's kernels for this machine, once: about 9 s
+
+The command line (:mod:`flowseq.cli.track`) and the bundled sample
+(:func:`flowseq.tracking.run_sample`) call it; a library caller may too.
+"""
+
+from __future__ import annotations
+
+import sys
+import time as _time
+from typing import TYPE_CHECKING, Any, TextIO
+
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from .force import DragForce
+
+__all__ = ["COMPILE_SECONDS", "uncompiled", "compile_notice", "warm_up"]
+
+#: compile time of each group of kernels, measured with an empty cache on the 2-core
+#: development machine (the notice's estimate; parallel twins take about as long again)
+COMPILE_SECONDS = {"drag": 6.0, "fluid": 1.5, "track": 1.0}
+
+
+def _kernels(n: int, fluid: bool) -> dict[str, list]:
+    """The dispatchers a run of ``n`` particles calls, by group of :data:`COMPILE_SECONDS`."""
+    from .kernels import drag as kd
+    from .kernels import integrate as ki
+    from .kernels._jit import PARALLEL_MIN
+
+    twin = 0 if n < PARALLEL_MIN else 1
+    groups = {"drag": [kd.gather_block, kd.drag[twin]], "track": [ki.rates, ki.advance]}
+    if fluid:
+        groups["fluid"] = [kd.fluid[twin]]
+    return groups
+
+
+def _cached(dispatcher) -> bool:
+    """Whether numba's on-disk cache holds a compilation of ``dispatcher`` for this source (and machine)."""
+    try:
+        return bool(dispatcher.signatures) or bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # numba's cache layout is private: when unsure, say nothing
+        return True
+
+
+def uncompiled(n: int, *, fluid: bool = False) -> list[str]:
+    """The groups of kernels (keys of :data:`COMPILE_SECONDS`) a run of ``n`` particles would compile."""
+    return [name for name, kernels in _kernels(n, fluid).items() if not all(_cached(k) for k in kernels)]
+
+
+def compile_notice(groups: list[str], n: int, stream: TextIO | None = None) -> None:
+    """Say on ``stream`` (stderr) that the kernel ``groups`` are being compiled, and about how long it takes."""
+    from .kernels._jit import PARALLEL_MIN
+
+    seconds = sum(COMPILE_SECONDS[g] for g in groups) * (1 if n < PARALLEL_MIN else 2)
+    print(
+        f"flowseq: compiling flowseq's kernels for this machine, once: about {seconds:.0f} s",
+        file=stream or sys.stderr,
+        flush=True,
+    )
+
+
+def warm_up(
+    drag: DragForce,
+    positions: ArrayLike,
+    velocities: ArrayLike | None,
+    radii: ArrayLike,
+    particle_density: ArrayLike,
+    *,
+    t_start: float = 0.0,
+    t_end: float,
+    dt: float,
+    fluid: bool = False,
+    notice: bool = True,
+    **options: Any,
+) -> float:
+    """Compile (or load) the kernels a :func:`flowseq.track` run will call, by running its first step; the seconds.
+
+    Parameters
+    ----------
+    drag, positions, velocities, radii, particle_density, t_start, t_end, dt
+        As for the run to come (:func:`flowseq.track`).
+    fluid : bool
+        The run also samples the fluid velocity (a plot, ``--start-with-fluid``).
+    notice : bool
+        Print :func:`compile_notice` on stderr first when the cache lacks a kernel.
+    **options
+        Further keywords of :func:`flowseq.track` that change what it computes
+        (``gravity``, ``buoyancy``, ``on_exit``); outputs are not written.
+
+    Returns
+    -------
+    float
+        Wall time of the warm-up [s].
+    """
+    import numpy as np
+
+    from .tracking.loop import track
+
+    n = len(np.atleast_2d(np.asarray(positions)))
+    clock = _time.perf_counter()
+    missing = uncompiled(n, fluid=fluid)
+    if missing and notice:
+        compile_notice(missing, n)
+    h = min(float(dt), float(t_end) - float(t_start))
+    if h > 0:
+        track(drag, positions, velocities, radii, particle_density, t_start=t_start, t_end=t_start + h, dt=h, **options)
+    if fluid:
+        # a time inside the first step: sequences blend there, as in the run
+        drag.fluid_velocity(np.asarray(positions, dtype=np.float64), time=t_start + 0.5 * max(h, 0.0))
+    return _time.perf_counter() - clock
