@@ -100,7 +100,8 @@ def warm_up(
     Returns
     -------
     float
-        Wall time of the warm-up [s].
+        Wall time of the warm-up [s] when it compiled kernels; 0.0 when
+        numba's cache held them all (loading them is part of any run).
     """
     import numpy as np
 
@@ -117,4 +118,4 @@ def warm_up(
     if fluid:
         # a time inside the first step: sequences blend there, as in the run
         drag.fluid_velocity(np.asarray(positions, dtype=np.float64), time=t_start + 0.5 * max(h, 0.0))
-    return _time.perf_counter() - clock
+    return _time.perf_counter() - clock if missing else 0.0

@@ -64,7 +64,7 @@ def summary_text(summary: dict, cfg: dict) -> str:
         f"flowseq track: bundled sample {summary['sample']}/vortex.seq (periodic, moving vortices)",
         f"  {summary['n_particles']} sand grains (r = {cfg['radius'][0] * 1e6:g}-{cfg['radius'][1] * 1e6:g} µm), "
         f"{summary['n_steps']} steps of dt = {cfg['dt']:g} s to t = {cfg['t_end']:g} s in {summary['seconds']:.1f} s"
-        + (f" (+ {compiled:.1f} s compiling the kernels, once)" if compiled >= 1.0 else ""),
+        + (f" (+ {compiled:.1f} s compiling the kernels, once)" if compiled > 0.0 else ""),
         f"  at the end: {summary['in_region']} suspended, {summary['settled']} settled on the floor, "
         f"{summary['left_elsewhere']} carried out; mean height drop {summary['mean_height_drop'] * 1000:.1f} mm, "
         f"max speed {summary['max_speed']:.3g} m/s",
