@@ -31,9 +31,11 @@ MATPLOTLIB_HINT = "python -m pip install matplotlib (or '.[plot]' in a flowseq c
 
 def has_matplotlib() -> bool:
     """Whether matplotlib can be imported (the plots need it)."""
-    import importlib.util
-
-    return importlib.util.find_spec("matplotlib") is not None
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _matplotlib():
@@ -41,7 +43,10 @@ def _matplotlib():
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError:
-        raise FlowseqError(f"plotting needs matplotlib, which is not installed: {MATPLOTLIB_HINT}") from None
+        raise FlowseqError(
+            "plotting needs matplotlib, which is not installed: pip install 'flowseq[plot]' (or matplotlib; "
+            "in a flowseq checkout: python -m pip install '.[plot]')"
+        ) from None
     return Figure, FigureCanvasAgg
 
 
