@@ -27,18 +27,24 @@ if TYPE_CHECKING:
 __all__ = ["COMPILE_SECONDS", "uncompiled", "compile_notice", "warm_up"]
 
 #: compile time of each group of kernels, measured with an empty cache on the 2-core
-#: development machine (the notice's estimate; parallel twins take about as long again)
-COMPILE_SECONDS = {"drag": 6.0, "fluid": 1.5, "track": 1.0}
+#: development machine (the notice's estimate; parallel twins take about as long again):
+#: the tracker's fused step (with the gather every pass shares), the fluid pass, and the
+#: drag pass with the unfused integrator (a drag that is not a DragForce)
+COMPILE_SECONDS = {"step": 10.0, "fluid": 2.0, "drag": 6.0}
 
 
-def _kernels(n: int, fluid: bool) -> dict[str, list]:
+def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list]:
     """The dispatchers a run of ``n`` particles calls, by group of :data:`COMPILE_SECONDS`."""
     from .kernels import drag as kd
     from .kernels import integrate as ki
+    from .kernels import step as ks
     from .kernels._jit import PARALLEL_MIN
 
     twin = 0 if n < PARALLEL_MIN else 1
-    groups = {"drag": [kd.gather_block, kd.drag[twin]], "track": [ki.rates, ki.advance]}
+    if fused:
+        groups = {"step": [kd.gather_block, ks.stage[twin], ks.first_exits]}
+    else:
+        groups = {"drag": [kd.gather_block, kd.drag[twin], ki.rates, ki.advance]}
     if fluid:
         groups["fluid"] = [kd.fluid[twin]]
     return groups
@@ -52,9 +58,13 @@ def _cached(dispatcher) -> bool:
         return True
 
 
-def uncompiled(n: int, *, fluid: bool = False) -> list[str]:
-    """The groups of kernels (keys of :data:`COMPILE_SECONDS`) a run of ``n`` particles would compile."""
-    return [name for name, kernels in _kernels(n, fluid).items() if not all(_cached(k) for k in kernels)]
+def uncompiled(n: int, *, fluid: bool = False, fused: bool = True) -> list[str]:
+    """The groups of kernels (keys of :data:`COMPILE_SECONDS`) a run of ``n`` particles would compile.
+
+    ``fused``: the run's drag is a :class:`~flowseq.DragForce` (the tracker's fused step).
+    """
+    groups = _kernels(n, fluid, fused)
+    return [name for name, kernels in groups.items() if not all(_cached(k) for k in kernels)]
 
 
 def compile_notice(groups: list[str], n: int, stream: TextIO | None = None) -> None:
@@ -106,10 +116,11 @@ def warm_up(
     import numpy as np
 
     from .tracking.loop import track
+    from .tracking.model import FusedModel
 
     n = len(np.atleast_2d(np.asarray(positions)))
     clock = _time.perf_counter()
-    missing = uncompiled(n, fluid=fluid)
+    missing = uncompiled(n, fluid=fluid, fused=FusedModel.usable(drag))
     if missing and notice:
         compile_notice(missing, n)
     h = min(float(dt), float(t_end) - float(t_start))

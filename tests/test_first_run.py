@@ -54,9 +54,9 @@ def test_empty_cache_prints_the_notice_once_before_the_progress_bar(tmp_path):
 
 
 def test_notice_names_an_estimate(capsys):
-    _firstrun.compile_notice(["drag", "track"], 10)
+    _firstrun.compile_notice(["step", "fluid"], 10)
     err = capsys.readouterr().err
-    assert err == NOTICE + f"{_firstrun.COMPILE_SECONDS['drag'] + _firstrun.COMPILE_SECONDS['track']:.0f} s\n"
+    assert err == NOTICE + f"{_firstrun.COMPILE_SECONDS['step'] + _firstrun.COMPILE_SECONDS['fluid']:.0f} s\n"
 
 
 def _steady_drag():
@@ -75,7 +75,9 @@ def test_warm_up_compiles_what_the_run_uses_and_writes_nothing(tmp_path, monkeyp
     seconds = _firstrun.warm_up(drag, x, None, 1e-4, 2500.0, t_end=1.0, dt=0.1, fluid=True, buoyancy=True)
     assert seconds >= 0.0
     assert _firstrun.uncompiled(len(x), fluid=True) == []
-    assert "compiling" not in capsys.readouterr().err  # compiled now (or cached before): nothing to say
+    capsys.readouterr()
+    again = _firstrun.warm_up(drag, x, None, 1e-4, 2500.0, t_end=1.0, dt=0.1, fluid=True, buoyancy=True)
+    assert again == 0.0 and "compiling" not in capsys.readouterr().err  # compiled now: nothing to say
     assert not list(tmp_path.iterdir())
     # the run after it is the run without it
     a = flowseq.track(drag, x, None, 1e-4, 2500.0, t_end=0.5, dt=0.1)
@@ -123,5 +125,6 @@ def test_cli_on_exit_continue_keeps_the_old_behaviour(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("n", [1, 40000])
-def test_uncompiled_lists_known_groups(n):
-    assert set(_firstrun.uncompiled(n, fluid=True)) <= set(_firstrun.COMPILE_SECONDS)
+@pytest.mark.parametrize("fused", [True, False])
+def test_uncompiled_lists_known_groups(n, fused):
+    assert set(_firstrun.uncompiled(n, fluid=True, fused=fused)) <= set(_firstrun.COMPILE_SECONDS)

@@ -155,7 +155,8 @@ def _stage_block(start, stop, state, per, frames, params, mrf, tp, work, counts)
     tau = tp[_T_TAU]
     exits = tp[_T_EXITS] != 0.0
     stopping = tp[_T_STOP] != 0.0
-    gather_block(start, stop, xl, frames, tw, nframes, geom, interp, use_rho, mrf, fluid, rho_b, 0, status)
+    off = start - start  # an int64, not the literal 0: the drag pass's gather_block serves this pass too
+    gather_block(start, stop, xl, frames, tw, nframes, geom, interp, use_rho, mrf, fluid, rho_b, off, status)
     for i in range(start, stop):
         p0 = (x0[i, 0], x0[i, 1], x0[i, 2])
         q0 = (v0[i, 0], v0[i, 1], v0[i, 2])
