@@ -14,6 +14,7 @@ from .options import (
     drag_force,
     open_field,
 )
+from .terms import add_term_options, fluid_forces
 
 __all__ = ["add_parser", "run"]
 
@@ -57,6 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_sequence_options(p)
     add_model_options(p)
     _add_track_options(p)
+    add_term_options(p)
     p.add_argument("--force", action="store_true", help="overwrite outputs if they exist")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -215,6 +217,7 @@ def _track_configured(args: argparse.Namespace) -> int:
         drag = drag_force(open_field(args.field, args), args)
         default_name = Path(args.field).stem
     pos, vel, rad = _particles(args, drag)
+    drag = fluid_forces(drag, args) or drag  # the terms asked for (--lift, --added-mass, ...)
     output = Path(args.output) if args.output else Path(f"{default_name}_tracks.nc")
     options = dict(
         t_start=args.t_start,

@@ -116,16 +116,19 @@ def _write_combined(result: xr.Dataset, output, *, force: bool, flush_every: int
         length_unit=length_unit,
         time_unit=time_unit,
         attrs=attrs,
+        spin="wx" in result,
     )
     try:
         exit_time = result["exit_time"].values
         times = result["time"].values
         xyz = [result[c].values for c in ("x", "y", "z")]
         vxyz = [result[c].values for c in ("vx", "vy", "vz")]
+        wxyz = [result[c].values for c in ("wx", "wy", "wz")] if writer.spin else None
         for j, t in enumerate(times):
             pos = np.stack([a[:, j] for a in xyz], axis=1)
             vel = np.stack([a[:, j] for a in vxyz], axis=1)
-            writer.append(float(t), pos, vel, exit_time)
+            spin = np.stack([a[:, j] for a in wxyz], axis=1) if wxyz else None
+            writer.append(float(t), pos, vel, exit_time, spin=spin)
     except BaseException:
         writer.close(complete=False)
         raise

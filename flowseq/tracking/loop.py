@@ -18,6 +18,7 @@ import xarray as xr
 from numpy.typing import ArrayLike
 
 from ..particles import as_vectors
+from .fluid_model import FluidModel, FluidStepper, tracked_forces
 from .model import FusedModel, Model, step
 from .record import Recorder, check_outputs
 from .validate import check_options, check_output_every, check_particles, check_time_range, check_times
@@ -55,11 +56,15 @@ def track(
 
     Parameters
     ----------
-    drag : DragForce
+    drag : DragForce or FluidForces
         Gives the drag on each particle (``.compute``) and the fluid velocity
         (``.fluid_velocity``); its field may be steady or a transient
         :class:`~flowseq.FlowSequence`, with or without MRF.  Particles
-        outside ``drag.region`` feel gravity only.  Another object may stand
+        outside ``drag.region`` feel gravity only.  A
+        :class:`~flowseq.FluidForces` adds its terms (added mass implicit)
+        and, with ``torque=True``, the particles' spin
+        (:mod:`flowseq.tracking.fluid_model`); with no term it is tracked as
+        its ``DragForce``.  Another object may stand
         in for a DragForce if it has the same ``.fluid_velocity(positions,
         time=None)`` and ``.compute(positions, velocities, radii, time=None,
         out=None, fluid_out=None)``: ``track`` always passes ``fluid_out``, an
@@ -123,7 +128,9 @@ def track(
         Dimensions ``trajectory`` (N) and ``obs``; ``time(obs)``; ``x, y, z,
         vx, vy, vz (trajectory, obs)``; ``radius`` and ``particle_density``
         per trajectory, and ``exit_time`` (when it first left the drag
-        region; NaN if it never did); CF ``featureType = "trajectory"``.  With ``output``
+        region; NaN if it never did); CF ``featureType = "trajectory"``.
+        With a ``FluidForces`` of ``torque=True`` also the angular velocity
+        ``wx, wy, wz (trajectory, obs)`` (particles start at rest).  With ``output``
         it is the written file, opened lazily.
 
     Raises
@@ -153,9 +160,11 @@ def track(
     t0, t1, dt_ = check_times(t_start, t_end, dt)
     every = check_output_every(output_every)
     g = as_vectors("gravity", gravity, 1)[0]
-    model = Model(drag, p.radii, p.mass, p.density, g, buoyancy)
+    base, fluid = tracked_forces(drag)  # a FluidForces: its DragForce, and itself when it has terms
+    per = (p.radii, p.mass, p.density, g, buoyancy)
+    model = Model(base, *per) if fluid is None else FluidModel(fluid, *per)
     check_options(on_exit, callback)
-    check_time_range(drag, t0, t1)
+    check_time_range(base, t0, t1)
     n_steps = max(0, math.ceil((t1 - t0) / dt_ - 1e-9))
     length_unit, time_unit = units
     attrs = {
@@ -178,6 +187,7 @@ def track(
         flush_every=flush_every,
         units=(length_unit, time_unit),
         attrs=attrs,
+        spin=getattr(model, "spins", False),
     )
     times = (t0, t1, dt_, n_steps)
     _run(model, rec, p.positions, p.velocities, times, every, on_exit == "stop", callback, progress)
@@ -185,7 +195,7 @@ def track(
     if plot is not None:
         from .plot import plot_trajectories
 
-        plot_trajectories(result, plot, drag=drag, time=t1, force=force)
+        plot_trajectories(result, plot, drag=base, time=t1, force=force)
     return result
 
 
@@ -201,15 +211,18 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
     from tqdm.auto import tqdm
 
     t0, t1, dt, n_steps = times
-    stepper = (
-        _Fused(model, stop, rec.exit_time) if FusedModel.usable(model.drag) else _Generic(model, stop, rec.exit_time)
-    )
+    if isinstance(model, FluidModel):
+        stepper = FluidStepper(model, stop, rec.exit_time)
+    elif FusedModel.usable(model.drag):
+        stepper = _Fused(model, stop, rec.exit_time)
+    else:
+        stepper = _Generic(model, stop, rec.exit_time)
     bar = tqdm(total=n_steps, disable=not progress, unit="step", desc="track", leave=True)
     t = t0
     k = 0
     try:
         v = stepper.start(x, v, t0)
-        rec.record(t, x, v, owned=True)
+        rec.record(t, x, v, owned=True, spin=getattr(stepper, "spin", None))
         exits = 0
         for k in range(1, n_steps + 1):
             t_next = t1 if k == n_steps else t0 + k * dt
@@ -218,7 +231,7 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
             exits += new_exits
             t = t_next
             if recorded:
-                rec.record(t, x, v, owned=True, exits_changed=exits > 0)
+                rec.record(t, x, v, owned=True, exits_changed=exits > 0, spin=getattr(stepper, "spin", None))
                 exits = 0
             if callback is not None:
                 rec.settle()  # the callback sees the files as they are after this step

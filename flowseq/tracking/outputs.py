@@ -51,10 +51,13 @@ __all__ = [
     "part_path",
     "check_trajectory_target",
     "STATE_VARIABLES",
+    "SPIN_VARIABLES",
 ]
 
 #: the per-observation variables, in file order
 STATE_VARIABLES = ("x", "y", "z", "vx", "vy", "vz")
+#: the particles' angular velocity, recorded when the forces have torque
+SPIN_VARIABLES = ("wx", "wy", "wz")
 
 #: the largest buffer of unwritten observations [bytes]; larger particle sets sync more often
 _BUFFER_BYTES = 64 * 2**20
@@ -71,6 +74,9 @@ _LONG_NAMES = {
     "vx": "particle velocity x",
     "vy": "particle velocity y",
     "vz": "particle velocity z",
+    "wx": "particle angular velocity x",
+    "wy": "particle angular velocity y",
+    "wz": "particle angular velocity z",
 }
 
 
@@ -96,7 +102,9 @@ def _variable_attrs(length_unit: str, time_unit: str) -> dict[str, dict[str, str
     attrs = {"time": cf_time_attrs(time_unit)}
     for name in STATE_VARIABLES:
         attrs[name] = {"long_name": _LONG_NAMES[name], "units": length_unit if name in "xyz" else speed}
-    for name in ("vx", "vy", "vz"):
+    for name in SPIN_VARIABLES:
+        attrs[name] = {"long_name": _LONG_NAMES[name], "units": f"rad {time_unit}-1"}
+    for name in ("vx", "vy", "vz") + SPIN_VARIABLES:
         attrs[name]["coordinates"] = "time x y z"
     return attrs
 
@@ -155,6 +163,8 @@ class TrajectoryWriter:
         ``units`` attributes (flowseq is unit-agnostic; SI by default).
     attrs : mapping, optional
         Extra global attributes (run parameters).
+    spin : bool
+        Also the angular velocity ``wx, wy, wz`` (:meth:`append`'s ``spin``).
 
     Notes
     -----
@@ -176,6 +186,7 @@ class TrajectoryWriter:
         length_unit: str = "m",
         time_unit: str = "s",
         attrs: Mapping | None = None,
+        spin: bool = False,
     ) -> None:
         import netCDF4
 
@@ -183,9 +194,11 @@ class TrajectoryWriter:
         self.force = bool(force)
         self.part = part_path(self.path)
         self.n = int(n)
-        # buffered observations hold 6 float64 per particle: keep the buffer under _BUFFER_BYTES
-        self.flush_every = max(1, min(int(flush_every), _BUFFER_BYTES // max(1, 48 * self.n)))
-        self._buffer: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.spin = bool(spin)
+        # buffered observations hold 6 (9 with spin) float64 per particle: keep the buffer under _BUFFER_BYTES
+        per = 72 if self.spin else 48
+        self.flush_every = max(1, min(int(flush_every), _BUFFER_BYTES // max(1, per * self.n)))
+        self._buffer: list[tuple] = []  # (t, x, v, w or None)
         self._exit_time: np.ndarray | None = None
         self.n_written = 0
         self.closed = False
@@ -204,7 +217,7 @@ class TrajectoryWriter:
             vattrs = _variable_attrs(length_unit, time_unit)
             var = nc.createVariable("time", "f8", ("obs",))
             var.setncatts(vattrs["time"])
-            for name in STATE_VARIABLES:
+            for name in STATE_VARIABLES + (SPIN_VARIABLES if self.spin else ()):
                 var = nc.createVariable(name, "f8", ("obs", "trajectory"))
                 var.setncatts(vattrs[name])
             if radii is not None:
@@ -229,13 +242,19 @@ class TrajectoryWriter:
             raise
 
     def append(
-        self, time: float, positions: np.ndarray, velocities: np.ndarray, exit_time: ArrayLike | None = None
+        self,
+        time: float,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        exit_time: ArrayLike | None = None,
+        spin: np.ndarray | None = None,
     ) -> None:
-        """Add one observation: all particles at ``time`` (and the exit times known so far)."""
+        """Add one observation: all particles at ``time`` (and the exit times known so far, and the spin)."""
         if exit_time is not None:
             self._exit_time = np.array(exit_time, dtype=np.float64)
+        w = np.array(spin, dtype=np.float64) if self.spin else None
         self._buffer.append(
-            (float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64))
+            (float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64), w)
         )
         if self.closed:
             raise WriteError(f"{self.part} is closed (after a failed write); no more observations can be added")
@@ -292,6 +311,10 @@ class TrajectoryWriter:
                 nc[name][j0:j1, :] = pos[:, :, c]
             for c, name in enumerate(("vx", "vy", "vz")):
                 nc[name][j0:j1, :] = vel[:, :, c]
+            if self.spin:
+                spin = np.stack([b[3] for b in self._buffer])
+                for c, name in enumerate(SPIN_VARIABLES):
+                    nc[name][j0:j1, :] = spin[:, :, c]
             self.n_written = j1
             self._buffer.clear()
         if self._exit_time is not None:
@@ -364,6 +387,7 @@ def trajectory_dataset(
     density: ArrayLike | None = None,
     ids: ArrayLike | None = None,
     exit_time: ArrayLike | None = None,
+    angular_velocities: ArrayLike | None = None,
     length_unit: str = "m",
     time_unit: str = "s",
     attrs: Mapping | None = None,
@@ -374,6 +398,8 @@ def trajectory_dataset(
     ----------
     times : (n_obs,) array
     positions, velocities : (n_obs, n, 3) arrays
+    angular_velocities : (n_obs, n, 3) array, optional
+        Recorded as ``wx, wy, wz``.
     """
     times = np.asarray(times, dtype=np.float64)
     positions = np.asarray(positions, dtype=np.float64).reshape(len(times), -1, 3)
@@ -392,6 +418,10 @@ def trajectory_dataset(
         variables[name] = xr.Variable(("trajectory", "obs"), positions[:, :, c].T.copy(), vattrs[name])
     for c, name in enumerate(("vx", "vy", "vz")):
         variables[name] = xr.Variable(("trajectory", "obs"), velocities[:, :, c].T.copy(), vattrs[name])
+    if angular_velocities is not None:
+        spin = np.asarray(angular_velocities, dtype=np.float64).reshape(len(times), -1, 3)
+        for c, name in enumerate(SPIN_VARIABLES):
+            variables[name] = xr.Variable(("trajectory", "obs"), spin[:, :, c].T.copy(), vattrs[name])
     if radii is not None:
         variables["radius"] = xr.Variable(
             "trajectory",

@@ -63,6 +63,8 @@ class Recorder:
         Length and time units.
     attrs : mapping
         The run parameters, global attributes of the dataset.
+    spin : bool
+        Also record the particles' angular velocity (``wx, wy, wz``).
     """
 
     def __init__(
@@ -76,13 +78,14 @@ class Recorder:
         flush_every: int,
         units: tuple[str, str],
         attrs: Mapping,
+        spin: bool = False,
     ):
         self.radii, self.density, self.attrs = radii, density, attrs
         self.length_unit, self.time_unit = units
         n = len(radii)
         #: when each particle first left the drag region (NaN: not yet)
         self.exit_time = np.full(n, np.nan)
-        self.kept: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.kept: list[tuple] = []  # (t, x, v, w or None)
         self.vtk_writer = VTKSeriesWriter(vtk, force=force) if vtk is not None else None
         self.writer = None
         if output is not None:
@@ -96,33 +99,44 @@ class Recorder:
                 length_unit=self.length_unit,
                 time_unit=self.time_unit,
                 attrs=attrs,
+                spin=spin,
             )
 
         self._exit_snapshot: np.ndarray | None = None
         has_files = self.writer is not None or self.vtk_writer is not None
         self._background = _Background(self._write, _QUEUE_SIZE) if has_files else None
 
-    def _write(self, t: float, x: np.ndarray, v: np.ndarray, exit_time: np.ndarray) -> None:
+    def _write(self, t: float, x: np.ndarray, v: np.ndarray, exit_time: np.ndarray, w=None) -> None:
         if self.writer is not None:
-            self.writer.append(t, x, v, exit_time)
+            self.writer.append(t, x, v, exit_time, spin=w)
         if self.vtk_writer is not None:
             self.vtk_writer.write(t, x, v, self.radii)
 
-    def record(self, t: float, x: np.ndarray, v: np.ndarray, owned: bool = False, exits_changed: bool = True) -> None:
+    def record(
+        self,
+        t: float,
+        x: np.ndarray,
+        v: np.ndarray,
+        owned: bool = False,
+        exits_changed: bool = True,
+        spin: np.ndarray | None = None,
+    ) -> None:
         """Record the state of every particle at ``t``.
 
-        With ``owned`` the caller hands ``x`` and ``v`` over (it never writes
-        them again) and they are kept without a copy; ``exits_changed=False``
-        says ``exit_time`` did not change since the last record.
+        With ``owned`` the caller hands ``x`` and ``v`` (and ``spin``, the
+        angular velocities) over (it never writes them again) and they are
+        kept without a copy; ``exits_changed=False`` says ``exit_time`` did
+        not change since the last record.
         """
         if not owned:
             x, v = x.copy(), v.copy()
+            spin = None if spin is None else spin.copy()
         if self.writer is None:
-            self.kept.append((t, x, v))
+            self.kept.append((t, x, v, spin))
         if self._background is not None:
             if exits_changed or self._exit_snapshot is None:
                 self._exit_snapshot = self.exit_time.copy()
-            self._background.put((t, x, v, self._exit_snapshot))
+            self._background.put((t, x, v, self._exit_snapshot, spin))
 
     def settle(self) -> None:
         """Wait until every recorded state is written (and raise the writer's error, if any)."""
@@ -166,6 +180,7 @@ class Recorder:
             radii=self.radii,
             density=self.density,
             exit_time=self.exit_time,
+            angular_velocities=np.stack([e[3] for e in kept]) if kept[0][3] is not None else None,
             length_unit=self.length_unit,
             time_unit=self.time_unit,
             attrs=self.attrs,
