@@ -106,7 +106,7 @@ def test_a_spinning_particle_outside_the_region_keeps_its_spin_and_a_stopped_one
     ff = _forces(flowseq.Stokes(1e-6, 1000.0), torque=True)
     # starts inside, spins up, falls out of the thin region and keeps its spin (no torque outside)
     run = dict(t_end=0.3, dt=0.01, gravity=(0, 0, -9.81))
-    tr = flowseq.track(ff, [[0.0, 0.0, -0.09]], None, 1e-4, 2500.0, **run)
+    tr = flowseq.track(ff, [[0.0, 0.0, -0.09]], None, 1e-4, 2500.0, **run, on_exit="continue")
     left = tr["exit_time"].values[0]
     assert np.isfinite(left)
     after = tr["wz"].values[0][tr["time"].values > left]
