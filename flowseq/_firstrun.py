@@ -128,5 +128,6 @@ def warm_up(
         track(drag, positions, velocities, radii, particle_density, t_start=t_start, t_end=t_start + h, dt=h, **options)
     if fluid:
         # a time inside the first step: sequences blend there, as in the run
-        drag.fluid_velocity(np.asarray(positions, dtype=np.float64), time=t_start + 0.5 * max(h, 0.0))
+        base = getattr(drag, "drag", drag)  # a FluidForces: the plot samples its DragForce
+        base.fluid_velocity(np.asarray(positions, dtype=np.float64), time=t_start + 0.5 * max(h, 0.0))
     return _time.perf_counter() - clock if missing else 0.0

@@ -144,10 +144,10 @@ def test_track_cli_takes_the_term_options(tmp_path, monkeypatch, capsys):
     args = ["track", "--script", str(script), "--t-end", "0.02", "--dt", "0.01", "-n", "4", "-q"]
     args += ["--particle-density", "100", "--buoyancy"]
     terms = ["--lift", "saffman_mei", "--magnus", "rubinow_keller", "--pressure-gradient", "--added-mass", "0.5"]
-    assert main([*args, *terms, "--torque", "-o", "all.nc"]) == 0
+    assert main([*args, *terms, "--torque", "-o", "all.nc", "--plot", "all.png"]) == 0  # the plot samples the drag
     assert main([*args, "--magnus", "oesterle_dinh", "--torque", "-o", "magnus.nc"]) == 0
     assert main([*args, "-o", "drag.nc"]) == 0
-    assert "wrote all.nc" in capsys.readouterr().out
+    assert "wrote all.nc, all.png" in capsys.readouterr().out
     every = flowseq.open_trajectories("all.nc")
     assert "FluidForces" in every.attrs["flowseq_drag"]
     assert np.abs(every["wz"].values[:, -1]).max() > 0
