@@ -279,6 +279,8 @@ def test_track_script_errors(tmp_path, capsys, monkeypatch):
     _one_error_line(capsys, "give a FIELD_OR_SEQUENCE or --script, not both")
     assert main([*base, "--fix", "b", "-o", "b.nc"]) == 0
     assert (tmp_path / "b.nc").exists()
+    # the summary gives the time span in seconds, not the file's CF unit string ("seconds since ...")
+    assert "from t = 0 to 0.01 s (" in capsys.readouterr().out
 
 
 def test_python_dash_m_flowseq(tmp_path):

@@ -249,7 +249,10 @@ def _track_configured(args: argparse.Namespace) -> int:
                 fluid=bool(args.plot), **physics)  # fmt: skip
         ds = track(drag, pos, vel, rad, args.particle_density, vtk=args.vtk, **options)
     z = ds["z"].values
-    length, tunit = ds["z"].attrs.get("units", "m"), ds["time"].attrs.get("units", "s")
+    length = ds["z"].attrs.get("units", "m")
+    # a CF time unit reads "seconds since <reference>": the summary wants only the unit
+    tunit = str(ds["time"].attrs.get("units", "s")).split(" since ")[0]
+    tunit = {"seconds": "s", "second": "s"}.get(tunit, tunit)
     print(
         f"tracked {ds.sizes['trajectory']} particles from t = {args.t_start:g} to {args.t_end:g} {tunit} "
         f"({ds.sizes['obs']} records); mean height change {float((z[:, -1] - z[:, 0]).mean()):.4g} {length}; "
