@@ -12,11 +12,18 @@ in-memory sequence of 8 frames), for 1e4, 1e5 and 1e6 particles, prints
 - ``rec mem / none`` and ``rec nc / none``: recording every step (in memory;
   to a NetCDF file) over recording none;
 - at 1e6 particles, 2 threads / 1 thread (speed-up), each run in a
-  subprocess with ``NUMBA_NUM_THREADS``;
+  subprocess with ``NUMBA_NUM_THREADS`` (pairs of subprocesses repeated,
+  the best of each kept), beside the same speed-up of a trivially parallel
+  reference loop in the same subprocesses: the speed-up the machine gives
+  at that moment.  Linux shares the CPU between sessions (autogroups), not
+  threads: while another session is busy, a process gets its share however
+  many threads it runs, and both speed-ups stay near 1.  The CPU time per
+  step says whether the second thread adds work (false sharing, contention);
 - for scale, a Parcels-style RK4 tracer step in numpy (trilinear sampling of
   the same steady field, 4 stages) in us per particle-step.
 
-Ratios are from one process (interleaved, best of 3); the machine may be shared.
+Ratios are from one process (interleaved, best of 3); the machine may be
+shared: the load average is printed before and after.
 
     python benchmarks/bench_track.py            # all of it
     python benchmarks/bench_track.py --threads  # (internal) one thread-scaling run
@@ -24,6 +31,7 @@ Ratios are from one process (interleaved, best of 3); the machine may be shared.
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -31,6 +39,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 import xarray as xr
 
@@ -171,30 +180,64 @@ def measure(name: str, drag: DragForce, n: int, steps: int, folder: Path) -> dic
     return _best(fns)
 
 
+@numba.njit(parallel=True, cache=True)
+def _reference(n: int) -> float:
+    """A trivially parallel loop (no memory traffic): how many cores the process gets."""
+    acc = np.zeros(64)
+    for b in numba.prange(64):
+        s = 0.0
+        for i in range(n):
+            s += math.sin(i * 1e-7 + b)
+        acc[b] = s
+    return acc.sum()
+
+
+def _timed(fn) -> tuple[float, float]:
+    """Wall and CPU (user + system, every thread) seconds of ``fn()``."""
+    c0, t0 = os.times(), time.perf_counter()
+    fn()
+    t1, c1 = time.perf_counter(), os.times()
+    return t1 - t0, (c1.user - c0.user) + (c1.system - c0.system)
+
+
 def thread_run() -> None:
-    """One run at 1e6 particles with this process's NUMBA_NUM_THREADS: prints the best step time per field."""
-    n, steps = 1_000_000, 4
+    """Runs at 1e6 particles with this process's NUMBA_NUM_THREADS: best wall and CPU seconds per step."""
+    n, steps = 1_000_000, 3
+    _reference(10)
+    best = {"reference": min(_timed(lambda: _reference(2_000_000)) for _ in range(3))}
     for name, drag in drags().items():
         pos, rad = particles(n)
         vel = drag.fluid_velocity(pos, time=0.0)
-        t = _best({"t": lambda: track(drag, pos, vel, rad, 2500.0, t_end=steps * DT, dt=DT, output_every=10**9)})
-        print(name, t["t"] / steps)
+        fns = {
+            f"track-{name}": lambda: track(drag, pos, vel, rad, 2500.0, t_end=steps * DT, dt=DT, output_every=10**9),
+            f"passes-{name}": _passes(drag, pos, vel, rad, steps),
+        }
+        for key, fn in fns.items():
+            fn()
+            wall, cpu = min(_timed(fn) for _ in range(3))
+            best[key] = (wall / steps, cpu / steps)
+    for name, (wall, cpu) in best.items():
+        print(name, wall, cpu)
 
 
-def threads() -> dict:
-    times = {}
-    for k in (1, 2):
-        env = dict(os.environ, NUMBA_NUM_THREADS=str(k))
-        res = subprocess.run(
-            [sys.executable, __file__, "--threads"], env=env, capture_output=True, text=True, check=True
-        )
-        times[k] = {line.split()[0]: float(line.split()[1]) for line in res.stdout.splitlines() if line.strip()}
+def threads(repeat: int = 3) -> dict:
+    """``{threads: {name: (wall, cpu)}}``, the best of ``repeat`` pairs of subprocesses."""
+    times: dict = {1: {}, 2: {}}
+    for _ in range(repeat):
+        for k in (1, 2):
+            env = dict(os.environ, NUMBA_NUM_THREADS=str(k))
+            res = subprocess.run(
+                [sys.executable, __file__, "--threads"], env=env, capture_output=True, text=True, check=True
+            )
+            for line in res.stdout.splitlines():
+                name, wall, cpu = line.split()
+                times[k][name] = min(times[k].get(name, (np.inf, np.inf)), (float(wall), float(cpu)))
     return times
 
 
 def main() -> None:
     all_drags = drags()
-    print(f"field {SHAPE} float32, {LAW!r}, dt = {DT}")
+    print(f"field {SHAPE} float32, {LAW!r}, dt = {DT}; load average {os.getloadavg()[0]:.2f}")
     print(
         f"{'field':10s} {'N':>8s} {'track/passes':>13s} {'track/2compute':>15s} {'us/p-step':>10s} "
         f"{'rec mem/none':>13s} {'rec nc/none':>12s}"
@@ -208,11 +251,14 @@ def main() -> None:
                     f"{b['track'] / (steps * n) * 1e6:10.3f} {b['rec_mem'] / b['track']:13.2f} "
                     f"{b['rec_nc'] / b['track']:12.2f}"
                 )
+    print(f"load average {os.getloadavg()[0]:.2f}")
     t = threads()
+    print(f"load average {os.getloadavg()[0]:.2f}")
     for name in t[1]:
+        (w1, c1), (w2, c2) = t[1][name], t[2][name]
         print(
-            f"{name}: 1e6 particles, 1 thread {t[1][name] * 1e3:.0f} ms/step, 2 threads {t[2][name] * 1e3:.0f} ms/step, "
-            f"speed-up {t[1][name] / t[2][name]:.2f}"
+            f"{name:17s}: 1 thread {w1 * 1e3:6.0f} ms, 2 threads {w2 * 1e3:6.0f} ms, speed-up {w1 / w2:.2f}; "
+            f"CPU 2 threads / 1 thread {c2 / c1:.2f}, cores used {c2 / w2:.2f}"
         )
     steady = all_drags["steady"]
     pos, _ = particles(100_000)

@@ -155,9 +155,8 @@ def as_vectors(name: str, value: ArrayLike, n: int | None) -> np.ndarray:
         raise ParticleInputError(f"{name} must have shape (N, 3), got {arr.shape}")
     if n is not None and arr.shape[0] != n:
         raise ParticleInputError(f"{name} has {arr.shape[0]} rows but positions has {n}; give one row per particle")
-    bad = ~np.isfinite(arr).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
+    if not np.isfinite(arr).all():  # (the row-wise test only to name the particle: it is 10x slower)
+        i = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
         raise ParticleInputError(f"{name} of particle {i} is not finite: {arr[i].tolist()}")
     return arr
 

@@ -6,7 +6,8 @@ particle; :func:`advance` then integrates the linear equation of motion
 exactly over a step.  :func:`rate_one` and :func:`advance_one` are the
 per-particle bodies of both, shared with the fused step of
 :mod:`flowseq.kernels.step`.  :func:`phi1` and :func:`psi1` are the two integrals of
-``exp(-beta t)`` it needs, written to stay accurate as ``beta dt -> 0``.
+``exp(-beta t)`` it needs, written to stay accurate as ``beta dt -> 0``;
+:func:`phi_psi` gives both from one ``expm1``.
 """
 
 from __future__ import annotations
@@ -15,25 +16,32 @@ import math
 
 from numba import njit
 
-__all__ = ["phi1", "psi1", "rate_one", "rates", "advance_one", "advance"]
+__all__ = ["phi_psi", "phi1", "psi1", "rate_one", "rates", "advance_one", "advance"]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def phi_psi(beta: float, dt: float) -> tuple[float, float]:
+    """``(phi1(beta, dt), psi1(beta, dt))`` with one ``expm1`` for both (bit for bit the same values)."""
+    z = beta * dt
+    em = math.expm1(-z) if z > 1e-8 else 0.0
+    phi = -em / beta if z > 1e-8 else dt * (1.0 - 0.5 * z)
+    if z > 1e-4:
+        psi = dt * dt * (z + em) / (z * z)
+    else:
+        psi = dt * dt * (0.5 - z / 6.0 + z * z / 24.0)
+    return phi, psi
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def phi1(beta: float, dt: float) -> float:
     """``(1 - exp(-beta dt)) / beta`` (-> dt as beta -> 0)."""
-    z = beta * dt
-    if z > 1e-8:
-        return -math.expm1(-z) / beta
-    return dt * (1.0 - 0.5 * z)
+    return phi_psi(beta, dt)[0]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def psi1(beta: float, dt: float) -> float:
     """``(beta dt - 1 + exp(-beta dt)) / beta^2`` (-> dt^2/2 as beta -> 0)."""
-    z = beta * dt
-    if z > 1e-4:
-        return dt * dt * (z + math.expm1(-z)) / (z * z)
-    return dt * dt * (0.5 - z / 6.0 + z * z / 24.0)
+    return phi_psi(beta, dt)[1]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -127,8 +135,8 @@ def advance_one(x, v, v_lin, a, bp, bt, e, dt):
     a1 = a[1] + bp * d1 + (bt - bp) * dpar * e1
     a2 = a[2] + bp * d2 + (bt - bp) * dpar * e2
     apar = a0 * e0 + a1 * e1 + a2 * e2
-    fp, ft = phi1(bp, dt), phi1(bt, dt)
-    gp, gt = psi1(bp, dt), psi1(bt, dt)
+    fp, gp = phi_psi(bp, dt)
+    ft, gt = phi_psi(bt, dt) if bt != bp else (fp, gp)
     return (
         (
             x[0] + v[0] * dt + gp * a0 + (gt - gp) * apar * e0,

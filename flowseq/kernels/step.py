@@ -35,6 +35,9 @@ takes the arrays one by one, see :mod:`flowseq.kernels.drag`):
     pass's codes, ``EXITED`` for a particle that left in this stage, ``STOPPED``).
 ``counts``
     int64 ``(nblocks, N_CODES)``: how many particles of each block got each code.
+
+:func:`store` copies a state into the tracker's recording layout (one
+``(obs, trajectory)`` array per component, the trajectory file's).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ from .integrate import advance_one, rate_one
 from .laws import drag_factor, ln_slope
 from .regions import inside
 
-__all__ = ["T_N", "tracker_params", "set_stage", "stage", "first_exits"]
+__all__ = ["T_N", "tracker_params", "set_stage", "stage", "first_exits", "store"]
 
 # tracker parameter layout
 _T_G = 0  # gravity, 3 slots
@@ -229,3 +232,19 @@ def first_exits(x, v, active, exit_time, params, time, stop):
                 v[i, 1] = 0.0
                 v[i, 2] = 0.0
     return count
+
+
+@njit(**JIT)
+def store(x, v, states, j):
+    """``states[c, j, i]`` = component ``c`` of ``(x, v)`` of particle ``i`` (x, y, z, vx, vy, vz).
+
+    Serial: a copy runs at memory speed, and a parallel call would wait for
+    threads that a busy machine may not have ready.
+    """
+    for i in range(x.shape[0]):
+        states[0, j, i] = x[i, 0]
+        states[1, j, i] = x[i, 1]
+        states[2, j, i] = x[i, 2]
+        states[3, j, i] = v[i, 0]
+        states[4, j, i] = v[i, 1]
+        states[5, j, i] = v[i, 2]

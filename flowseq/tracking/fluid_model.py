@@ -171,7 +171,7 @@ class FluidStepper:
         """Note the particles outside the region at ``t`` (stopping them with ``stop``); the start velocities."""
         return self._exits(x, v, t)
 
-    def step(self, x: np.ndarray, v: np.ndarray, t: float, t_next: float, hand_out: bool):
+    def step(self, x: np.ndarray, v: np.ndarray, t: float, t_next: float):
         """Step the active particles from ``t`` to ``t_next``; returns ``(x, v, 1)`` (exits not counted)."""
         model, active = self.model, self.active
         w = self.spin

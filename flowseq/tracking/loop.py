@@ -183,6 +183,7 @@ def track(
         vtk,
         p.radii,
         p.density,
+        n_records=_n_records(n_steps, every),
         force=force,
         flush_every=flush_every,
         units=(length_unit, time_unit),
@@ -197,6 +198,16 @@ def track(
 
         plot_trajectories(result, plot, drag=base, time=t1, force=force)
     return result
+
+
+def _recorded(k: int, n_steps: int, every: int) -> bool:
+    """Whether step ``k`` (1..n_steps) is recorded: every ``every``-th step, and the last one."""
+    return k % every == 0 or k == n_steps
+
+
+def _n_records(n_steps: int, every: int) -> int:
+    """How many states a run of ``n_steps`` records: the initial one and those of :func:`_recorded`."""
+    return 1 + n_steps // every + (1 if n_steps % every else 0)
 
 
 def _describe(obj) -> str:
@@ -214,7 +225,7 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
     if isinstance(model, FluidModel):
         stepper = FluidStepper(model, stop, rec.exit_time)
     elif FusedModel.usable(model.drag):
-        stepper = _Fused(model, stop, rec.exit_time)
+        stepper = _Fused(model, stop, rec.exit_time, callback is not None)
     else:
         stepper = _Generic(model, stop, rec.exit_time)
     bar = tqdm(total=n_steps, disable=not progress, unit="step", desc="track", leave=True)
@@ -222,16 +233,15 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
     k = 0
     try:
         v = stepper.start(x, v, t0)
-        rec.record(t, x, v, owned=True, spin=getattr(stepper, "spin", None))
+        rec.record(t, x, v, spin=getattr(stepper, "spin", None))
         exits = 0
         for k in range(1, n_steps + 1):
             t_next = t1 if k == n_steps else t0 + k * dt
-            recorded = k % every == 0 or k == n_steps
-            x, v, new_exits = stepper.step(x, v, t, t_next, recorded or callback is not None)
+            x, v, new_exits = stepper.step(x, v, t, t_next)
             exits += new_exits
             t = t_next
-            if recorded:
-                rec.record(t, x, v, owned=True, exits_changed=exits > 0, spin=getattr(stepper, "spin", None))
+            if _recorded(k, n_steps, every):
+                rec.record(t, x, v, exits_changed=exits > 0, spin=getattr(stepper, "spin", None))
                 exits = 0
             if callback is not None:
                 rec.settle()  # the callback sees the files as they are after this step
@@ -249,28 +259,25 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
 
 
 class _Fused:
-    """Steps of :class:`~flowseq.tracking.model.FusedModel`, reusing the state arrays nobody else holds."""
+    """Steps of :class:`~flowseq.tracking.model.FusedModel`, in place.
 
-    def __init__(self, model: Model, stop: bool, exit_time: np.ndarray) -> None:
+    The recorder copies what it records, so the state is updated in place;
+    only states shown to a callback (``hand_out``) are never written again:
+    then every step makes new arrays.
+    """
+
+    def __init__(self, model: Model, stop: bool, exit_time: np.ndarray, hand_out: bool) -> None:
         self.fused = FusedModel(model, stop, exit_time)
-        self.spare: tuple[np.ndarray, np.ndarray] | None = None
-        self.held = True  # the current state was handed out (recorded or shown to the callback)
+        self.hand_out = hand_out
 
     def start(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         self.fused.first_exits(x, v, t)
         return v
 
-    def step(self, x, v, t: float, t_next: float, hand_out: bool):
-        """Step; the new state is handed out (never written again) when ``hand_out``."""
-        if self.spare is None:
-            xo, vo = np.empty_like(x), np.empty_like(v)
-        else:
-            (xo, vo), self.spare = self.spare, None
-        new_exits = self.fused.step(x, v, t, t_next, xo, vo)
-        if not self.held:
-            self.spare = (x, v)
-        self.held = hand_out
-        return xo, vo, new_exits
+    def step(self, x, v, t: float, t_next: float):
+        """Step from ``(x, v)``: the new state, in ``x`` and ``v`` themselves unless they were handed out."""
+        xo, vo = (np.empty_like(x), np.empty_like(v)) if self.hand_out else (x, v)
+        return xo, vo, self.fused.step(x, v, t, t_next, xo, vo)
 
 
 class _Generic:
@@ -290,7 +297,7 @@ class _Generic:
                 v = np.where(outside[:, None], 0.0, v)
         return v
 
-    def step(self, x, v, t: float, t_next: float, hand_out: bool):
+    def step(self, x, v, t: float, t_next: float):
         model = self.model
         x, v = _advance(model, x, v, self.active, t, t_next - t)
         if model.region is not None:

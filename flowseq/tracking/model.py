@@ -306,7 +306,11 @@ class FusedModel:
         return int(_ks.first_exits(x, v, self.active, self.exit_time, params, t, self.stop))
 
     def step(self, x: np.ndarray, v: np.ndarray, t: float, t_next: float, x_out: np.ndarray, v_out: np.ndarray) -> int:
-        """Step from ``(x, v)`` at ``t`` to ``t_next`` into ``(x_out, v_out)``; returns how many particles left the region."""
+        """Step from ``(x, v)`` at ``t`` to ``t_next`` into ``(x_out, v_out)``; returns how many particles left the region.
+
+        ``(x_out, v_out)`` may be ``(x, v)``: the full stage reads each
+        particle's start state before it writes the particle's new one.
+        """
         dt = t_next - t
         h = 0.5 * dt
         xm, vm = self.mid

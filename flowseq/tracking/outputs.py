@@ -158,7 +158,11 @@ class TrajectoryWriter:
         Overwrite an existing ``path`` (and a leftover ``<path>.part``).
     flush_every : int
         Observations buffered in memory between writes + syncs to disk (fewer
-        when they would take more than 64 MiB).
+        when they would take more than 64 MiB).  :meth:`append` also takes
+        blocks of observations (:func:`flowseq.track` hands over blocks that
+        divide ``flush_every``): a block is written at once, in one piece per
+        variable, and the file synced when ``flush_every`` observations are
+        written since the last sync.
     length_unit, time_unit : str
         ``units`` attributes (flowseq is unit-agnostic; SI by default).
     attrs : mapping, optional
@@ -198,9 +202,13 @@ class TrajectoryWriter:
         # buffered observations hold 6 (9 with spin) float64 per particle: keep the buffer under _BUFFER_BYTES
         per = 72 if self.spin else 48
         self.flush_every = max(1, min(int(flush_every), _BUFFER_BYTES // max(1, per * self.n)))
-        self._buffer: list[tuple] = []  # (t, x, v, w or None)
+        # blocks of observations not yet written: (times (k,), positions, velocities, spin or None), each (3, k, n)
+        self._buffer: list[tuple] = []
+        self._buffered = 0
         self._exit_time: np.ndarray | None = None
+        #: observations in the file and synced (another process sees them; they survive a kill)
         self.n_written = 0
+        self._n_put = 0  # observations in the file, synced or not
         self.closed = False
         with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
             self._create(netCDF4, ids, radii, density, length_unit, time_unit, attrs)
@@ -243,23 +251,53 @@ class TrajectoryWriter:
 
     def append(
         self,
-        time: float,
+        time: float | ArrayLike,
         positions: np.ndarray,
         velocities: np.ndarray,
         exit_time: ArrayLike | None = None,
         spin: np.ndarray | None = None,
     ) -> None:
-        """Add one observation: all particles at ``time`` (and the exit times known so far, and the spin)."""
+        """Add one observation, or a block of them (and the exit times known so far, and the spin).
+
+        Parameters
+        ----------
+        time : float or (k,) array
+            The time of one observation, or of a block of ``k``.
+        positions, velocities : arrays
+            One observation: ``(n, 3)`` (copied).  A block: ``(3, k, n)``,
+            one ``(obs, trajectory)`` array per component as in the file,
+            written (without a copy) before ``append`` returns.
+        exit_time : (n,) array, optional
+        spin : array, optional
+            The angular velocities, shaped as ``velocities``; needed (and
+            only used) when the writer was made with ``spin=True``.
+        """
         if exit_time is not None:
             self._exit_time = np.array(exit_time, dtype=np.float64)
-        w = np.array(spin, dtype=np.float64) if self.spin else None
-        self._buffer.append(
-            (float(time), np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64), w)
-        )
+        if self.spin and spin is None:
+            raise ValueError(f"{self.part} records the spin: append needs spin=")
+        arrays = (positions, velocities, spin) if self.spin else (positions, velocities)
+        if np.ndim(time) == 0:
+            times = np.array([float(time)])
+            block = [np.array(a, dtype=np.float64).reshape(self.n, 3).T[:, None, :] for a in arrays]
+        else:
+            times = np.array(time, dtype=np.float64).reshape(-1)
+            block = [np.asarray(a, dtype=np.float64) for a in arrays]
+            shape = (3, len(times), self.n)
+            if any(a.shape != shape for a in block):
+                raise ValueError(
+                    f"a block of {len(times)} observations needs positions and velocities{' and spin' * self.spin} of shape "
+                    f"{shape}, got {' and '.join(str(a.shape) for a in block)}"
+                )
+        self._buffer.append((times, *block) if self.spin else (times, *block, None))
+        self._buffered += len(times)
         if self.closed:
             raise WriteError(f"{self.part} is closed (after a failed write); no more observations can be added")
-        if len(self._buffer) >= self.flush_every:
+        if self._buffered + self._n_put - self.n_written >= self.flush_every:
             self.flush()
+        elif np.ndim(time) != 0:  # a block: written now, synced with the next flush
+            with NETCDF_LOCK:
+                self._flush_or_fail(sync=False)
 
     def flush(self) -> None:
         """Write the buffered observations and sync the file to disk.
@@ -274,9 +312,9 @@ class TrajectoryWriter:
         with NETCDF_LOCK:
             self._flush_or_fail()
 
-    def _flush_or_fail(self) -> None:
+    def _flush_or_fail(self, sync: bool = True) -> None:
         try:
-            self._flush()
+            self._flush(sync)
         except (OSError, RuntimeError) as exc:
             raise self._failed(exc) from None
 
@@ -284,6 +322,7 @@ class TrajectoryWriter:
         """Close after a failed write, keep the synced observations readable; the error to raise."""
         self.closed = True
         self._buffer.clear()
+        self._buffered = 0
         if self._nc is not None:
             close_netcdf(self._nc, after_failure=True)
         self._nc = None
@@ -297,30 +336,38 @@ class TrajectoryWriter:
         )
         return WriteError(f"writing {self.part} failed: {reason}; {where}", self.part, getattr(exc, "errno", None))
 
-    def _flush(self) -> None:
+    def _flush(self, sync: bool = True) -> None:
+        """Write the buffered observations; with ``sync`` also the exit times, then sync the file."""
         if self.closed:
             return
         if self._buffer:
-            j0 = self.n_written
-            j1 = j0 + len(self._buffer)
+            j0 = self._n_put
+            j1 = j0 + self._buffered
             nc = self._nc
-            nc["time"][j0:j1] = np.array([b[0] for b in self._buffer])
-            pos = np.stack([b[1] for b in self._buffer])  # (k, n, 3)
-            vel = np.stack([b[2] for b in self._buffer])
-            for c, name in enumerate(("x", "y", "z")):
-                nc[name][j0:j1, :] = pos[:, :, c]
-            for c, name in enumerate(("vx", "vy", "vz")):
-                nc[name][j0:j1, :] = vel[:, :, c]
-            if self.spin:
-                spin = np.stack([b[3] for b in self._buffer])
-                for c, name in enumerate(SPIN_VARIABLES):
-                    nc[name][j0:j1, :] = spin[:, :, c]
-            self.n_written = j1
+            if len(self._buffer) == 1:  # one block: written as it is
+                times, *parts = self._buffer[0]
+            else:
+                times = np.concatenate([b[0] for b in self._buffer])
+                parts = [
+                    None if self._buffer[0][i] is None else np.concatenate([b[i] for b in self._buffer], axis=1)
+                    for i in (1, 2, 3)
+                ]  # (3, k, n) each
+            nc["time"][j0:j1] = times
+            names = (("x", "y", "z"), ("vx", "vy", "vz"), SPIN_VARIABLES)
+            for part, group in zip(parts, names):
+                if part is not None:
+                    for c, name in enumerate(group):
+                        nc[name][j0:j1, :] = part[c]
+            self._n_put = j1
             self._buffer.clear()
+            self._buffered = 0
+        if not sync:
+            return
         if self._exit_time is not None:
             self._nc["exit_time"][:] = self._exit_time
             self._exit_time = None
         self._nc.sync()
+        self.n_written = self._n_put
 
     def close(self, complete: bool = True) -> Path:
         """Flush and close; with ``complete`` mark the file finished and rename it to ``path``.
@@ -391,6 +438,7 @@ def trajectory_dataset(
     length_unit: str = "m",
     time_unit: str = "s",
     attrs: Mapping | None = None,
+    by_component: bool = False,
 ) -> xr.Dataset:
     """Build the trajectory dataset in memory, decoded as :func:`open_trajectories` decodes the file.
 
@@ -398,13 +446,30 @@ def trajectory_dataset(
     ----------
     times : (n_obs,) array
     positions, velocities : (n_obs, n, 3) arrays
-    angular_velocities : (n_obs, n, 3) array, optional
-        Recorded as ``wx, wy, wz``.
+        Or, with ``by_component``, ``(3, n_obs, n)`` arrays: one ``(obs,
+        trajectory)`` array per component, the file's layout; the variables
+        are then their transposed views (no copy), as :func:`open_trajectories`
+        gives the file's.
+    angular_velocities : array, optional
+        Shaped as ``velocities``; recorded as ``wx, wy, wz``.
     """
     times = np.asarray(times, dtype=np.float64)
-    positions = np.asarray(positions, dtype=np.float64).reshape(len(times), -1, 3)
-    velocities = np.asarray(velocities, dtype=np.float64).reshape(len(times), -1, 3)
-    n = positions.shape[1]
+    if by_component:
+        pos = np.asarray(positions, dtype=np.float64)
+        vel = np.asarray(velocities, dtype=np.float64)
+        n = pos.shape[2]
+        columns = [pos[c].T for c in range(3)] + [vel[c].T for c in range(3)]
+        if angular_velocities is not None:
+            spin = np.asarray(angular_velocities, dtype=np.float64)
+            columns += [spin[c].T for c in range(3)]
+    else:
+        pos = np.asarray(positions, dtype=np.float64).reshape(len(times), -1, 3)
+        vel = np.asarray(velocities, dtype=np.float64).reshape(len(times), -1, 3)
+        n = pos.shape[1]
+        columns = [pos[:, :, c].T.copy() for c in range(3)] + [vel[:, :, c].T.copy() for c in range(3)]
+        if angular_velocities is not None:
+            spin = np.asarray(angular_velocities, dtype=np.float64).reshape(len(times), -1, 3)
+            columns += [spin[:, :, c].T.copy() for c in range(3)]
     vattrs = _variable_attrs(length_unit, time_unit)
     variables: dict[str, xr.Variable] = {
         "trajectory": xr.Variable(
@@ -414,14 +479,8 @@ def trajectory_dataset(
         ),
         "time": xr.Variable("obs", times, vattrs["time"]),
     }
-    for c, name in enumerate(("x", "y", "z")):
-        variables[name] = xr.Variable(("trajectory", "obs"), positions[:, :, c].T.copy(), vattrs[name])
-    for c, name in enumerate(("vx", "vy", "vz")):
-        variables[name] = xr.Variable(("trajectory", "obs"), velocities[:, :, c].T.copy(), vattrs[name])
-    if angular_velocities is not None:
-        spin = np.asarray(angular_velocities, dtype=np.float64).reshape(len(times), -1, 3)
-        for c, name in enumerate(SPIN_VARIABLES):
-            variables[name] = xr.Variable(("trajectory", "obs"), spin[:, :, c].T.copy(), vattrs[name])
+    for name, column in zip(STATE_VARIABLES + SPIN_VARIABLES, columns):
+        variables[name] = xr.Variable(("trajectory", "obs"), column, vattrs[name])
     if radii is not None:
         variables["radius"] = xr.Variable(
             "trajectory",

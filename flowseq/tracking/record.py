@@ -5,13 +5,21 @@ a :class:`Recorder` then takes each recorded state, notes an interruption on
 the exception that caused it, and builds the returned dataset (and the
 picture) at the end.  The file formats are :mod:`flowseq.tracking.outputs`.
 
-Recording is kept off the stepping's critical path: states kept in memory are
-taken without a copy when the stepper hands them over (``owned=True``), and
-the files are written by one writer thread fed through a bounded queue
-(:class:`_Background`), whose first error is raised in the stepping thread at
-the next record (or at the end).  :meth:`Recorder.settle` waits until every
-state handed over is written, so a callback sees the files as a synchronous
-writer would leave them.
+Recording is kept off the stepping's critical path.  Each recorded state is
+copied (by the kernel :func:`flowseq.kernels.step.store`) into
+blocks laid out as the trajectory file and the returned dataset are: one
+``(obs, trajectory)`` array per component (x y z vx vy vz, and wx wy wz when
+the run records the spin).  In memory the block holds every
+record of the run (their number is known at the start), and the dataset is
+made of its transposed views, with no copy at the end.  To a file the blocks
+hold a few MiB (a divisor of ``flush_every`` records), and each full block
+goes to one writer thread (:class:`_Background`) that writes it in one piece
+per variable while the stepping fills the other block (the file is synced
+every ``flush_every`` records); the writer's first error is raised in the
+stepping thread at the next record (or at the end).  VTK files are written
+by the same thread, one per record.  :meth:`Recorder.settle` waits until
+every state handed over is written, so a callback sees the files as a
+synchronous writer would leave them.
 """
 
 from __future__ import annotations
@@ -24,12 +32,17 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import xarray as xr
 
+from ..kernels import step as _ks
 from .outputs import TrajectoryWriter, VTKSeriesWriter, check_trajectory_target, open_trajectories, trajectory_dataset
 
 __all__ = ["check_outputs", "Recorder"]
 
-#: states waiting for the writer thread at most (each holds 48 bytes per particle)
+#: records waiting for the writer thread at most
 _QUEUE_SIZE = 4
+#: blocks of records a trajectory file is written from: one filled by the stepping, one written
+_FILE_BLOCKS = 2
+#: the largest block of records handed to the file's writer [bytes] (a block holds one record at least)
+_BLOCK_BYTES = 4 * 2**20
 
 
 def check_outputs(
@@ -49,6 +62,40 @@ def check_outputs(
         check_trajectory_target(output, force)
 
 
+def _block_size(flush_every: int, n: int, components: int = 6) -> int:
+    """Records per block to the file: the largest divisor of ``flush_every`` within :data:`_BLOCK_BYTES`.
+
+    A divisor, so that the file is synced every ``flush_every`` records exactly.
+    """
+    fit = max(1, _BLOCK_BYTES // (8 * components * n))
+    return max(d for d in range(1, min(fit, flush_every) + 1) if flush_every % d == 0)
+
+
+class _Block:
+    """Records in the file's layout: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``."""
+
+    def __init__(self, size: int, n: int, components: int) -> None:
+        self.states = np.empty((components, size, n))
+        self.times = np.empty(size)
+        self.k = 0  # records held
+
+    @property
+    def full(self) -> bool:
+        return self.k == len(self.times)
+
+    def positions(self, j: int) -> np.ndarray:
+        return self.states[0:3, j].T
+
+    def velocities(self, j: int) -> np.ndarray:
+        return self.states[3:6, j].T
+
+    def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The records held: positions, velocities and spin (None without), each ``(3, k, n)``."""
+        k = self.k
+        spin = self.states[6:9, :k] if len(self.states) > 6 else None
+        return self.states[0:3, :k], self.states[3:6, :k], spin
+
+
 class Recorder:
     """The recorded states of a run: written to ``output`` (and ``vtk``) as they come, or kept in memory.
 
@@ -57,6 +104,9 @@ class Recorder:
     output, vtk : path or None
         The trajectory file and the VTK folder (see :func:`flowseq.track`).
     radii, density : (N,) arrays
+    n_records : int
+        How many states the run records (the blocks kept in memory are
+        allocated once for all of them).
     force : bool
     flush_every : int
     units : (str, str)
@@ -64,7 +114,8 @@ class Recorder:
     attrs : mapping
         The run parameters, global attributes of the dataset.
     spin : bool
-        Also record the particles' angular velocity (``wx, wy, wz``).
+        Also record the particles' angular velocity (``wx, wy, wz``): three
+        more components of each block.
     """
 
     def __init__(
@@ -74,6 +125,7 @@ class Recorder:
         radii: np.ndarray,
         density: np.ndarray,
         *,
+        n_records: int,
         force: bool,
         flush_every: int,
         units: tuple[str, str],
@@ -82,12 +134,14 @@ class Recorder:
     ):
         self.radii, self.density, self.attrs = radii, density, attrs
         self.length_unit, self.time_unit = units
-        n = len(radii)
+        n = self.n = len(radii)
+        self.spin = bool(spin)
+        components = 9 if self.spin else 6
         #: when each particle first left the drag region (NaN: not yet)
         self.exit_time = np.full(n, np.nan)
-        self.kept: list[tuple] = []  # (t, x, v, w or None)
         self.vtk_writer = VTKSeriesWriter(vtk, force=force) if vtk is not None else None
         self.writer = None
+        self._free: queue.Queue | None = None  # the file's blocks not being written
         if output is not None:
             self.writer = TrajectoryWriter(
                 output,
@@ -99,44 +153,78 @@ class Recorder:
                 length_unit=self.length_unit,
                 time_unit=self.time_unit,
                 attrs=attrs,
-                spin=spin,
+                spin=self.spin,
             )
-
-        self._exit_snapshot: np.ndarray | None = None
+            self._free = queue.Queue()
+            size = min(_block_size(self.writer.flush_every, n, components), n_records)
+            for _ in range(_FILE_BLOCKS):
+                self._free.put(_Block(size, n, components))
+            self._block: _Block | None = None
+        else:
+            self._block = _Block(n_records, n, components)  # the whole run
+        self._exits: np.ndarray | None = None
         has_files = self.writer is not None or self.vtk_writer is not None
-        self._background = _Background(self._write, _QUEUE_SIZE) if has_files else None
+        self._background = _Background(self._write, _QUEUE_SIZE, self._release) if has_files else None
 
-    def _write(self, t: float, x: np.ndarray, v: np.ndarray, exit_time: np.ndarray, w=None) -> None:
-        if self.writer is not None:
-            self.writer.append(t, x, v, exit_time, spin=w)
-        if self.vtk_writer is not None:
-            self.vtk_writer.write(t, x, v, self.radii)
+    def _write(self, what: str, block: _Block, j_or_exits) -> None:
+        if what == "vtk":
+            j = j_or_exits
+            self.vtk_writer.write(block.times[j], block.positions(j), block.velocities(j), self.radii)
+        else:  # a block of the trajectory file, then the file synced
+            pos, vel, spin = block.columns()
+            self.writer.append(block.times[: block.k], pos, vel, j_or_exits, spin=spin)
+
+    def _release(self, what: str, block: _Block, _) -> None:
+        """After a block is written (or dropped after an error): the stepping may fill it again."""
+        if what == "file":
+            block.k = 0
+            self._free.put(block)
 
     def record(
         self,
         t: float,
         x: np.ndarray,
         v: np.ndarray,
-        owned: bool = False,
         exits_changed: bool = True,
         spin: np.ndarray | None = None,
     ) -> None:
-        """Record the state of every particle at ``t``.
+        """Record the state of every particle at ``t`` (copied: the caller may change ``x`` and ``v`` after).
 
-        With ``owned`` the caller hands ``x`` and ``v`` (and ``spin``, the
-        angular velocities) over (it never writes them again) and they are
-        kept without a copy; ``exits_changed=False`` says ``exit_time`` did
-        not change since the last record.
+        ``exits_changed=False`` says ``exit_time`` did not change since the
+        last record; ``spin`` is the angular velocities ``(N, 3)`` (copied
+        too), needed when the recorder records the spin.
         """
-        if not owned:
-            x, v = x.copy(), v.copy()
-            spin = None if spin is None else spin.copy()
-        if self.writer is None:
-            self.kept.append((t, x, v, spin))
+        if self.spin and spin is None:
+            raise ValueError("this run records the spin: Recorder.record needs spin=")
+        block = self._block
+        if block is None:
+            self._check_writer()
+            block = self._block = self._free.get()
+        if block.full:
+            raise RuntimeError(f"flowseq.track recorded more than the {len(block.times)} states it announced")
+        j = block.k
+        _ks.store(np.ascontiguousarray(x), np.ascontiguousarray(v), block.states, j)
+        if self.spin:
+            block.states[6:9, j] = np.asarray(spin).T
+        block.times[j] = t
+        block.k = j + 1
+        if self._background is None:
+            return
+        if self.writer is not None and (exits_changed or self._exits is None):
+            self._exits = self.exit_time.copy()  # the file's exit times: those of its last record
+        if self.vtk_writer is not None:
+            self._background.put(("vtk", block, j))
+        if self.writer is not None and block.full:
+            self._hand_over()
+
+    def _check_writer(self) -> None:
         if self._background is not None:
-            if exits_changed or self._exit_snapshot is None:
-                self._exit_snapshot = self.exit_time.copy()
-            self._background.put((t, x, v, self._exit_snapshot, spin))
+            self._background.check()
+
+    def _hand_over(self) -> None:
+        """Give the block being filled to the writer thread, with the exit times known now."""
+        block, self._block = self._block, None
+        self._background.put(("file", block, self._exits))
 
     def settle(self) -> None:
         """Wait until every recorded state is written (and raise the writer's error, if any)."""
@@ -144,8 +232,13 @@ class Recorder:
             self._background.settle()
 
     def _stop_background(self) -> None:
-        """Write what is queued, end the writer thread and raise its error, if any."""
-        if self._background is not None:
+        """Write what is recorded, end the writer thread and raise its error, if any."""
+        if self._background is None:
+            return
+        try:
+            if self.writer is not None and self._block is not None and self._block.k:
+                self._hand_over()
+        finally:
             bg, self._background = self._background, None
             bg.close()
 
@@ -172,18 +265,20 @@ class Recorder:
         self._stop_background()
         if self.writer is not None:
             return open_trajectories(self.writer.close(complete=True))
-        kept = self.kept
+        block = self._block
+        pos, vel, spin = block.columns()
         return trajectory_dataset(
-            [e[0] for e in kept],
-            np.stack([e[1] for e in kept]),
-            np.stack([e[2] for e in kept]),
+            block.times[: block.k],
+            pos,
+            vel,
             radii=self.radii,
             density=self.density,
             exit_time=self.exit_time,
-            angular_velocities=np.stack([e[3] for e in kept]) if kept[0][3] is not None else None,
+            angular_velocities=spin,
             length_unit=self.length_unit,
             time_unit=self.time_unit,
             attrs=self.attrs,
+            by_component=True,
         )
 
 
@@ -191,11 +286,13 @@ class _Background:
     """One daemon thread calling ``fn(*item)`` for the items of a bounded queue, in order.
 
     Its first error is kept (later items are dropped) and raised in the
-    calling thread by :meth:`put`, :meth:`settle` or :meth:`close`.
+    calling thread by :meth:`put`, :meth:`check`, :meth:`settle` or
+    :meth:`close`.  ``release(*item)`` follows every item, done or dropped.
     """
 
-    def __init__(self, fn: Callable, size: int) -> None:
+    def __init__(self, fn: Callable, size: int, release: Callable) -> None:
         self._fn = fn
+        self._release = release
         self._queue: queue.Queue = queue.Queue(maxsize=size)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._loop, name="flowseq-track-writer", daemon=True)
@@ -212,24 +309,27 @@ class _Background:
             except BaseException as exc:  # handed to the calling thread
                 self._error = exc
             finally:
+                if item is not None:
+                    self._release(*item)
                 self._queue.task_done()
 
-    def _check(self) -> None:
+    def check(self) -> None:
+        """Raise the thread's error, if any."""
         if self._error is not None:
             raise self._error
 
     def put(self, item: tuple) -> None:
         """Queue ``item`` (waits while the queue is full)."""
-        self._check()
+        self.check()
         self._queue.put(item)
 
     def settle(self) -> None:
         """Wait until every queued item is done."""
         self._queue.join()
-        self._check()
+        self.check()
 
     def close(self) -> None:
         """Do the queued items, end the thread."""
         self._queue.put(None)
         self._thread.join()
-        self._check()
+        self.check()
