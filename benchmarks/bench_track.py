@@ -25,8 +25,17 @@ in-memory sequence of 8 frames), for 1e4, 1e5 and 1e6 particles, prints
 Ratios are from one process (interleaved, best of 3); the machine may be
 shared: the load average is printed before and after.
 
-    python benchmarks/bench_track.py            # all of it
-    python benchmarks/bench_track.py --threads  # (internal) one thread-scaling run
+    python benchmarks/bench_track.py                # all of it
+    python benchmarks/bench_track.py --warm-memory  # the same, glibc keeping freed memory (see below)
+    python benchmarks/bench_track.py --threads      # (internal) one thread-scaling run
+
+On a virtual machine that hands freed memory back to its host (virtio-balloon
+free page reporting, as on the development machine), memory freed a few
+seconds earlier costs up to ~15 ms/MB to touch again: every run pays it for
+the arrays it fills, recording in memory most (48 bytes per particle and
+record).  ``--warm-memory`` runs with glibc keeping freed memory in the
+process (``MALLOC_MMAP_MAX_=0``, ``MALLOC_TRIM_THRESHOLD_`` huge), which
+measures the work alone.
 """
 
 from __future__ import annotations
@@ -204,7 +213,7 @@ def thread_run() -> None:
     """Runs at 1e6 particles with this process's NUMBA_NUM_THREADS: best wall and CPU seconds per step."""
     n, steps = 1_000_000, 3
     _reference(10)
-    best = {"reference": min(_timed(lambda: _reference(2_000_000)) for _ in range(3))}
+    best = {"reference": min(_timed(lambda: _reference(500_000)) for _ in range(3))}
     for name, drag in drags().items():
         pos, rad = particles(n)
         vel = drag.fluid_velocity(pos, time=0.0)
@@ -237,13 +246,15 @@ def threads(repeat: int = 3) -> dict:
 
 def main() -> None:
     all_drags = drags()
+    warm = all(os.environ.get(k) == v for k, v in _WARM.items())
     print(f"field {SHAPE} float32, {LAW!r}, dt = {DT}; load average {os.getloadavg()[0]:.2f}")
+    print("memory: " + ("freed memory kept by glibc (--warm-memory)" if warm else "as the system gives it"))
     print(
         f"{'field':10s} {'N':>8s} {'track/passes':>13s} {'track/2compute':>15s} {'us/p-step':>10s} "
         f"{'rec mem/none':>13s} {'rec nc/none':>12s}"
     )
     with tempfile.TemporaryDirectory() as tmp:
-        for n, steps in ((10_000, 40), (100_000, 10), (1_000_000, 3)):
+        for n, steps in ((10_000, 200), (100_000, 20), (1_000_000, 4)):
             for name, drag in all_drags.items():
                 b = measure(name, drag, n, steps, Path(tmp))
                 print(
@@ -267,7 +278,11 @@ def main() -> None:
     print(f"numpy RK4 tracer (Parcels-style), 1e5 particles: {rk4 / (5 * 100_000) * 1e6:.3f} us/particle-step")
 
 
+_WARM = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(2**46)}
+
 if __name__ == "__main__":
+    if "--warm-memory" in sys.argv and any(os.environ.get(k) != v for k, v in _WARM.items()):
+        os.execve(sys.executable, [sys.executable, *sys.argv], dict(os.environ, **_WARM))
     if "--threads" in sys.argv:
         thread_run()
     else:
