@@ -124,3 +124,25 @@ def test_forces_file_without_time(tmp_path):
     assert cf_errors(out) == []
     with xr.open_dataset(out) as ds:
         assert ds["fx"].attrs["units"] == "N" and ds["x"].attrs["units"] == "m"
+
+
+@pytest.mark.parametrize("unit", ["s", "ms", "min", "h", "d"])
+def test_plain_time_unit_inverts_the_cf_units(unit):
+    # labels and summaries show the unit alone, not the CF reference
+    from flowseq.io.schema import cf_time_units, plain_time_unit
+
+    assert cf_time_units(unit).endswith(" since 1970-01-01 00:00:00")
+    assert plain_time_unit(cf_time_units(unit)) == unit
+    assert plain_time_unit(None) == "s"
+
+
+def test_plot_labels_use_the_plain_time_unit():
+    from flowseq.tracking.outputs import trajectory_dataset
+    from flowseq.tracking.plot import _title, _units
+
+    pos = np.zeros((2, 1, 3))
+    ds = trajectory_dataset(np.array([0.0, 4.0]), pos, pos)
+    assert ds["time"].attrs["units"].startswith("seconds since")
+    length, tunit = _units(ds)
+    assert (length, tunit) == ("m", "s")
+    assert "t = 0 to 4 s" in _title(ds, None, 1, False, None, tunit)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..io.schema import plain_time_unit
 from .options import (
     UserError,
     add_command,
@@ -250,9 +251,7 @@ def _track_configured(args: argparse.Namespace) -> int:
         ds = track(drag, pos, vel, rad, args.particle_density, vtk=args.vtk, **options)
     z = ds["z"].values
     length = ds["z"].attrs.get("units", "m")
-    # a CF time unit reads "seconds since <reference>": the summary wants only the unit
-    tunit = str(ds["time"].attrs.get("units", "s")).split(" since ")[0]
-    tunit = {"seconds": "s", "second": "s"}.get(tunit, tunit)
+    tunit = plain_time_unit(ds["time"].attrs.get("units", "s"))  # "s", not "seconds since 1970-..."
     print(
         f"tracked {ds.sizes['trajectory']} particles from t = {args.t_start:g} to {args.t_end:g} {tunit} "
         f"({ds.sizes['obs']} records); mean height change {float((z[:, -1] - z[:, 0]).mean()):.4g} {length}; "

@@ -45,6 +45,7 @@ __all__ = [
     "LENGTH_UNITS",
     "TIME_UNITS",
     "TIME_REFERENCE",
+    "plain_time_unit",
     "cf_time_units",
     "cf_coordinate_attrs",
     "cf_time_attrs",
@@ -130,6 +131,16 @@ def cf_time_units(units: str | None = TIME_UNITS) -> str:
     if word is None:
         raise FieldError(f"time units {u!r}: use one of {', '.join(sorted(set(_TIME_WORDS)))}")
     return f"{word} since {TIME_REFERENCE}"
+
+
+#: short names of CF time words, for labels and messages
+_TIME_SHORT = {"seconds": "s", "milliseconds": "ms", "minutes": "min", "hours": "h", "days": "d"}
+
+
+def plain_time_unit(units: str | None) -> str:
+    """The unit alone, for labels: ``"seconds since 1970-01-01 00:00:00"`` -> ``"s"`` (the inverse of :func:`cf_time_units`)."""
+    word = str(units or TIME_UNITS).split(" since ")[0].strip()
+    return _TIME_SHORT.get(word.lower(), word)
 
 
 def cf_coordinate_attrs(axis: str, length_units: str = LENGTH_UNITS) -> dict:

@@ -17,6 +17,7 @@ import numpy as np
 import xarray as xr
 
 from ..errors import FlowseqError
+from ..io.schema import plain_time_unit
 
 if TYPE_CHECKING:
     from ..force import DragForce
@@ -130,7 +131,7 @@ def _units(trajectories: xr.Dataset) -> tuple[str, str]:
     """The length and time units the trajectories record (``m``, ``s`` when they say nothing)."""
     length = trajectories["x"].attrs.get("units", "m") if "x" in trajectories else "m"
     tunit = trajectories["time"].attrs.get("units", "s") if "time" in trajectories else "s"
-    return str(length), str(tunit)
+    return str(length), plain_time_unit(tunit)
 
 
 def _field_name(drag) -> str | None:
@@ -154,7 +155,7 @@ def _title(trajectories: xr.Dataset, drag, n: int, coloured: bool, time: float |
     if coloured:
         title += " (colour: radius)"
     if time is not None and drag is not None:
-        title += f"; fluid speed at t = {time:g} {tunit}"
+        title += f";\nfluid speed at t = {time:g} {tunit}"
     return title
 
 
