@@ -45,14 +45,14 @@ from .particles import as_points, check_out, fmt_point, particle_arrays
 from .regions import Region
 from .source import FieldSource, Frames, as_source, pack_frames
 from .status import (
+    DRAG_COUNTS,
     ERROR_ORDER,
-    MESH_CHECK,
-    N_CODES,
     NEGATIVE_RADIUS,
     NONFINITE,
     OUTSIDE_WINDOW,
     STATUS_DTYPE,
     first_error,
+    tally,
 )
 from .time_interp import as_time
 
@@ -350,9 +350,7 @@ class DragForce:
         counts = run(_kd.drag, n, (pos, vel, rad), frames, params, mrf, (out, fluid, status))
         nwin, nbad, nneg, nmesh = counts
         if nwin or nbad or nneg or nmesh:
-            tally = np.zeros(N_CODES, dtype=np.int64)
-            tally[[OUTSIDE_WINDOW, NONFINITE, NEGATIVE_RADIUS, MESH_CHECK]] = counts
-            self._raise_status(tally, status, pos, vel, rad, t)
+            self._raise_status(tally(DRAG_COUNTS, counts), status, pos, vel, rad, t)
         return out
 
     def kernel_inputs(self, time: float | None, n: int) -> tuple[np.ndarray, tuple, np.ndarray]:
@@ -434,9 +432,7 @@ class DragForce:
             params[_WANT_RHO] = 1.0 if want_rho else 0.0
             nwin, nbad = run(_kd.fluid, n, pos, _kernel_frames(fr), params, mrf, out_u, out_rho, status)
             if nwin or nbad:
-                tally = np.zeros(N_CODES, dtype=np.int64)
-                tally[[OUTSIDE_WINDOW, NONFINITE]] = nwin, nbad
-                self._raise_status(tally, status, pos, time=t)
+                self._raise_status(tally((OUTSIDE_WINDOW, NONFINITE), (nwin, nbad)), status, pos, time=t)
         return out_u, out_rho
 
     def fluid_velocity(

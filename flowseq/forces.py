@@ -34,7 +34,7 @@ from .kernels import terms as _kt
 from .kernels._jit import run
 from .particles import as_vectors, particle_arrays
 from .source import Frames, frames_with_rates, pack_frames
-from .status import MESH_CHECK, N_CODES, NEGATIVE_RADIUS, NONFINITE, OUTSIDE_WINDOW
+from .status import DRAG_COUNTS, tally
 from .time_interp import as_time
 
 if TYPE_CHECKING:
@@ -406,9 +406,7 @@ class FluidForces:
             frames = (fr.arrays[VELOCITY], fr.arrays[DENSITY], fr.arrays["_pressure"])
             counts = run(_kf.forces, n, (pos, vel, rad, omp, acc), frames, params, terms, (out, cpl, status))
             if any(counts):
-                tally = np.zeros(N_CODES, dtype=np.int64)
-                tally[[OUTSIDE_WINDOW, NONFINITE, NEGATIVE_RADIUS, MESH_CHECK]] = counts
-                self.drag.raise_for_status(tally, status, pos, vel, rad, t)
+                self.drag.raise_for_status(tally(DRAG_COUNTS, counts), status, pos, vel, rad, t)
         return out, (cpl if coupling else None), status
 
     def compute(

@@ -30,7 +30,7 @@ from .kernels import args as _args
 from .kernels import sample as _ks
 from .kernels._jit import run
 from .source import FieldSource, as_source, pack_frames
-from .status import N_CODES, NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error
+from .status import NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW, STATUS_DTYPE, first_error, tally
 from .time_interp import as_time
 
 if TYPE_CHECKING:
@@ -85,9 +85,8 @@ class Sampler:
         return arrays, fr.weights, fr.n, scalar
 
     def _raise_status(self, status, pts, nbad: int, nout: int, nwin: int) -> None:
-        tally = np.zeros(N_CODES, dtype=np.int64)
-        tally[[NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW]] = nbad, nout, nwin
-        code, i, count = first_error(tally, status)
+        counts = tally((NONFINITE, OUTSIDE_GRID, OUTSIDE_WINDOW), (nbad, nout, nwin))
+        code, i, count = first_error(counts, status)
         if code == NONFINITE:
             raise ParticleInputError(f"point {i} ({_fmt(pts[i])}) has a non-finite coordinate; points must be finite")
         g = self.grid

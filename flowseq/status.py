@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["StatusCode", "STATUS_DTYPE", "first_error"]
+__all__ = ["StatusCode", "STATUS_DTYPE", "DRAG_COUNTS", "tally", "first_error"]
 
 #: dtype of status arrays
 STATUS_DTYPE = np.dtype(np.int8)
@@ -64,6 +64,17 @@ N_CODES = len(StatusCode)
 
 #: the order in which errors are reported when several kinds occur in one call
 ERROR_ORDER = (NONFINITE, NEGATIVE_RADIUS, OUTSIDE_GRID, OUTSIDE_WINDOW, MESH_CHECK)
+
+
+#: the order of the counts the drag-type kernels return (drag, forces, tracker step)
+DRAG_COUNTS = (OUTSIDE_WINDOW, NONFINITE, NEGATIVE_RADIUS, MESH_CHECK)
+
+
+def tally(codes: Sequence[int], counts: Sequence[int]) -> np.ndarray:
+    """The ``(N_CODES,)`` count vector from a kernel's counts of ``codes`` (in that order)."""
+    out = np.zeros(N_CODES, dtype=np.int64)
+    out[list(codes)] = counts
+    return out
 
 
 def first_error(

@@ -41,6 +41,7 @@ from numba import njit
 from ._jit import JIT, SCALAR
 
 __all__ = [
+    "in_window",
     "axis_bin",
     "axis_bin_clamped",
     "axis_lerp",
@@ -115,6 +116,23 @@ def axis_cell(p, o, h, n):
 
 
 @njit(**SCALAR)
+def in_window(ix, iy, iz, sx, sy, sz, off, n):
+    """``(ok, base, ox, oy, oz)``: whole-grid cell ``(ix, iy, iz)`` and its upper steps in the window's flat arrays.
+
+    ``ok`` is False (and the rest 0) when the cell or an upper corner it
+    needs lies outside the window (``off`` its offset, ``n`` its shape).
+    """
+    ix -= off[0]
+    iy -= off[1]
+    iz -= off[2]
+    if not (ix >= 0 and iy >= 0 and iz >= 0 and ix + sx < n[0] and iy + sy < n[1] and iz + sz < n[2]):
+        return False, 0, 0, 0, 0
+    ny = n[1]
+    nz = n[2]
+    return True, (ix * ny + iy) * nz + iz, sx * ny * nz, sy * nz, sz
+
+
+@njit(**SCALAR)
 def locate_cell(x, y, z, geom):
     """``(ok, base, ox, oy, oz, cx, cy, cz)``: the gradient cell of a point (:func:`axis_cell`) in the window.
 
@@ -131,14 +149,10 @@ def locate_cell(x, y, z, geom):
     ix, sx, cx = axis_cell(x, o[0], h[0], big[0])
     iy, sy, cy = axis_cell(y, o[1], h[1], big[1])
     iz, sz, cz = axis_cell(z, o[2], h[2], big[2])
-    ix -= off[0]
-    iy -= off[1]
-    iz -= off[2]
-    if not (ix >= 0 and iy >= 0 and iz >= 0 and ix + sx < n[0] and iy + sy < n[1] and iz + sz < n[2]):
+    ok, b, ox, oy, oz = in_window(ix, iy, iz, sx, sy, sz, off, n)
+    if not ok:
         return False, 0, 0, 0, 0, 0.0, 0.0, 0.0
-    ny = n[1]
-    nz = n[2]
-    return True, (ix * ny + iy) * nz + iz, sx * ny * nz, sy * nz, sz, cx, cy, cz
+    return True, b, ox, oy, oz, cx, cy, cz
 
 
 @njit(**SCALAR)
@@ -164,14 +178,10 @@ def locate(x, y, z, geom, interp):
         ix, sx, fx = axis_bin_clamped(x, o[0], h[0], big[0]), 0, 0.0
         iy, sy, fy = axis_bin_clamped(y, o[1], h[1], big[1]), 0, 0.0
         iz, sz, fz = axis_bin_clamped(z, o[2], h[2], big[2]), 0, 0.0
-    ix -= off[0]
-    iy -= off[1]
-    iz -= off[2]
-    if not (ix >= 0 and iy >= 0 and iz >= 0 and ix + sx < n[0] and iy + sy < n[1] and iz + sz < n[2]):
+    ok, b, ox, oy, oz = in_window(ix, iy, iz, sx, sy, sz, off, n)
+    if not ok:
         return False, 0, 0, 0, 0, 0.0, 0.0, 0.0
-    ny = n[1]
-    nz = n[2]
-    return True, (ix * ny + iy) * nz + iz, sx * ny * nz, sy * nz, sz, fx, fy, fz
+    return True, b, ox, oy, oz, fx, fy, fz
 
 
 @njit(**SCALAR)
