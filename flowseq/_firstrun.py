@@ -30,7 +30,7 @@ __all__ = ["COMPILE_SECONDS", "uncompiled", "compile_notice", "warm_up"]
 #: development machine (the notice's estimate; parallel twins take about as long again):
 #: the tracker's fused step (with the gather every pass shares), the fluid pass, and the
 #: drag pass with the unfused integrator (a drag that is not a DragForce)
-COMPILE_SECONDS = {"step": 10.0, "fluid": 2.0, "drag": 6.0}
+COMPILE_SECONDS = {"step": 6.0, "fluid": 0.7, "drag": 6.0}
 
 
 def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list]:

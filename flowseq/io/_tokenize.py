@@ -109,7 +109,7 @@ ERR_NONE, ERR_NCOLS, ERR_TOKEN, ERR_EMPTY, ERR_OVERFLOW = 0, 1, 2, 3, 4
 # -- number parsing kernels ----------------------------------------------------
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, forceinline=True)
 def _clz64(x):
     """Leading zero bits of a non-zero uint64."""
     n = 0
@@ -133,7 +133,7 @@ def _clz64(x):
     return n
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, forceinline=True)
 def _mul64(a, b):
     """Full 128-bit product of two uint64: (hi, lo)."""
     a_lo = a & _M32
@@ -150,7 +150,7 @@ def _mul64(a, b):
     return hi, lo
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, forceinline=True)
 def _eisel_lemire(man, exp10, tab_hi, tab_lo):
     """``man * 10**exp10`` correctly rounded, or ok=False when undecided (man != 0)."""
     if exp10 < _MIN_EXP10 or exp10 > _MAX_EXP10:

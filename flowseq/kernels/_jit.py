@@ -19,8 +19,11 @@ __all__ = ["JIT", "SCALAR", "PARALLEL_MIN", "BLOCK_SIZE", "CHUNK_BLOCKS", "twins
 
 #: options of every kernel: cached on disk, IEEE arithmetic, no GIL
 JIT = dict(cache=True, fastmath=False, error_model="numpy", nogil=True)
-#: small helpers (scalar-only, and the straight-line gathers) are inlined at numba-IR level
-SCALAR = dict(JIT, inline="always")
+#: small helpers (scalar-only, and the straight-line gathers) are inlined by LLVM into
+#: every caller (``forceinline``: LLVM's ``alwaysinline``), not at numba-IR level
+#: (``inline="always"``), which types the helper again at every call site: that doubled
+#: the first run's compile time (13.8 s -> 7.1 s for the tracker) for the same machine code
+SCALAR = dict(JIT, forceinline=True)
 
 #: below this many particles the serial kernels are used.  A parallel call
 #: waits for every thread: on a machine shared with other processes a 1e4-particle

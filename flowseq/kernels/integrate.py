@@ -16,10 +16,12 @@ import math
 
 from numba import njit
 
+from ._jit import SCALAR
+
 __all__ = ["phi_psi", "phi1", "psi1", "rate_one", "rates", "advance_one", "advance"]
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(**SCALAR)
 def phi_psi(beta: float, dt: float) -> tuple[float, float]:
     """``(phi1(beta, dt), psi1(beta, dt))`` with one ``expm1`` for both (bit for bit the same values)."""
     z = beta * dt
@@ -32,19 +34,19 @@ def phi_psi(beta: float, dt: float) -> tuple[float, float]:
     return phi, psi
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(**SCALAR)
 def phi1(beta: float, dt: float) -> float:
     """``(1 - exp(-beta dt)) / beta`` (-> dt as beta -> 0)."""
     return phi_psi(beta, dt)[0]
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(**SCALAR)
 def psi1(beta: float, dt: float) -> float:
     """``(beta dt - 1 + exp(-beta dt)) / beta^2`` (-> dt^2/2 as beta -> 0)."""
     return phi_psi(beta, dt)[1]
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(**SCALAR)
 def rate_one(fx, fy, fz, ux, uy, uz, vx, vy, vz, m, r, inside, geff, g, nu, g_dt, zero_rel, probe_rel):
     """One particle's ``(a0, a1, a2, beta, e0, e1, e2, speed, still)`` from its force ``f``, fluid ``u`` and velocity ``v``.
 
@@ -125,7 +127,7 @@ def rates(
         still[i] = st
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(**SCALAR)
 def advance_one(x, v, v_lin, a, bp, bt, e, dt):
     """Exact step of one particle's linearised motion: the new ``(x, v)`` as two 3-tuples (see :func:`advance`)."""
     e0, e1, e2 = e
