@@ -184,3 +184,25 @@ def test_csv_exact_mode_errors_and_inferred_grid(tmp_path, grid, values):
     ds = csv_.read_csv(f, columns="paraview", grid="infer")
     assert Grid.from_dataset(ds).isclose(grid)
     check(ds, values)
+
+
+@pytest.mark.parametrize("interpolate", [True, False])
+def test_inferred_grid_reads_twice_under_one_progress_bar(tmp_path, grid, values, interpolate, monkeypatch):
+    # the lattice pass and the value pass tick one bar, whose total is both passes' bytes
+    import tqdm.auto
+
+    bars = []
+
+    class Bar(tqdm.auto.tqdm):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            bars.append(self)
+
+    monkeypatch.setattr(tqdm.auto, "tqdm", Bar)
+    f = paraview_csv(tmp_path / "f.csv", grid, values)
+    header = len(f.read_text().splitlines()[0]) + 1
+    ds = flowseq.read_field(f, grid="infer", interpolate=interpolate, progress=True)
+    check(ds, values)
+    assert len(bars) == 1
+    assert "grid, then values" in bars[0].desc
+    assert bars[0].total == bars[0].n == 2 * (f.stat().st_size - header)

@@ -246,25 +246,51 @@ def read_points(
                 "grid='infer' needs points on a regular lattice; for scattered points (regular_mesh=False) "
                 "give region= and binsize="
             )
+        # two passes over the file (the lattice, then the values): one progress bar for both
+        passes = (coords_reader(), reader())
+        bar = _two_pass_bar(path, passes) if progress is True else None
         collector = _binning.LatticeCollector()
-        _binning.run(coords_reader(progress), collector)
-        grid = _binning.infer_lattice(collector, path, complete=not interpolate)
+        try:
+            _binning.run(passes[0], collector)
+            grid = _binning.infer_lattice(collector, path, complete=not interpolate)
+            arrays = _bin_values(grid, layout, path, interpolate, inferred, reader, passes[1])
+        finally:
+            if bar is not None:
+                bar.close()
     elif not isinstance(grid, Grid):
         raise FlowseqError(f"grid must be a Grid or 'infer', got {type(grid).__name__}")
-
-    if interpolate:
-        sink = _binning.MeanBinner(grid, layout, path)
     else:
-        sink = _binning.ExactBinner(grid, layout, path, rescan=lambda: iter(reader()))
-        if inferred:
-            sink = _binning.InferHint(sink)
-    arrays = _binning.run(reader(progress), sink)
+        arrays = _bin_values(grid, layout, path, interpolate, inferred, reader, reader(progress))
     attrs = {
         "source": os.fspath(path),
         "source_format": source_format,
         "read_mode": "interpolate" if interpolate else "exact",
     }
     return make_field(grid, arrays, attrs=attrs, units=units)
+
+
+def _bin_values(grid, layout, path, interpolate: bool, inferred: bool, reader, rows) -> dict:
+    """The value arrays of ``grid`` from the rows ``rows`` (means of each bin, or exactly one row per cell)."""
+    if interpolate:
+        sink = _binning.MeanBinner(grid, layout, path)
+    else:
+        sink = _binning.ExactBinner(grid, layout, path, rescan=lambda: iter(reader()))
+        if inferred:
+            sink = _binning.InferHint(sink)
+    return _binning.run(rows, sink)
+
+
+def _two_pass_bar(path: str | os.PathLike, passes: Sequence[RowReader]):
+    """One tqdm bar over the bytes of every pass in ``passes`` (each ticks it as it reads)."""
+    from tqdm.auto import tqdm
+
+    total = sum(p.size - p.offset for p in passes)
+    bar = tqdm(
+        total=total, unit="B", unit_scale=True, desc=f"{os.path.basename(path)} (grid, then values)", leave=False
+    )
+    for p in passes:
+        p.progress = bar.update
+    return bar
 
 
 # -- writing -------------------------------------------------------------------------
