@@ -32,6 +32,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import xarray as xr
 
+from .._memory import prefaulted
 from ..kernels import step as _ks
 from .outputs import TrajectoryWriter, VTKSeriesWriter, check_trajectory_target, open_trajectories, trajectory_dataset
 
@@ -75,7 +76,7 @@ class _Block:
     """Records in the file's layout: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``."""
 
     def __init__(self, size: int, n: int, components: int) -> None:
-        self.states = np.empty((components, size, n))
+        self.states = prefaulted((components, size, n))  # a run's worth in memory: faulted in at once
         self.times = np.empty(size)
         self.k = 0  # records held
 
