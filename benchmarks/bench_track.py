@@ -11,6 +11,10 @@ in-memory sequence of 8 frames), for 1e4, 1e5 and 1e6 particles, prints
 - ``us/p-step``: microseconds per particle-step of ``track``;
 - ``rec mem / none`` and ``rec nc / none``: recording every step (in memory;
   to a NetCDF file) over recording none;
+- ``bytes/track``: writing the bytes the file records (48 per particle and
+  step) with plain ``ndarray.tofile``, alone, over the run without
+  recording: what the machine charges for the bytes themselves, the floor
+  under ``rec nc/none - 1`` when no core is idle to hide it;
 - at 1e6 particles, 2 threads / 1 thread (speed-up), each run in a
   subprocess with ``NUMBA_NUM_THREADS`` (pairs of subprocesses repeated,
   the best of each kept), beside the same speed-up of a trivially parallel
@@ -33,9 +37,10 @@ On a virtual machine that hands freed memory back to its host (virtio-balloon
 free page reporting, as on the development machine), memory freed a few
 seconds earlier costs up to ~15 ms/MB to touch again: every run pays it for
 the arrays it fills, recording in memory most (48 bytes per particle and
-record).  ``--warm-memory`` runs with glibc keeping freed memory in the
-process (``MALLOC_MMAP_MAX_=0``, ``MALLOC_TRIM_THRESHOLD_`` huge), which
-measures the work alone.
+record; flowseq maps that block with ``MAP_POPULATE``, which faults it in
+15-25x faster, see :mod:`flowseq._memory`).  ``--warm-memory`` runs with
+glibc keeping freed memory in the process (``MALLOC_MMAP_MAX_=0``,
+``MALLOC_TRIM_THRESHOLD_`` huge), which measures the work alone.
 """
 
 from __future__ import annotations
@@ -178,8 +183,16 @@ def measure(name: str, drag: DragForce, n: int, steps: int, folder: Path) -> dic
     def to_file():
         track(drag, pos, vel, rad, 2500.0, output=folder / f"{name}_{n}.nc", force=True, **kw).close()
 
+    record = np.random.default_rng(0).standard_normal((6, n))  # one record's bytes, as the file holds them
+
+    def raw_bytes():
+        with open(folder / f"{name}_{n}.raw", "wb") as fh:
+            for _ in range(steps + 1):
+                record.tofile(fh)
+
     fns = {
         "track": lambda: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw),
+        "raw": raw_bytes,
         "passes": _passes(drag, pos, vel, rad, steps),
         "computes": computes,
         "rec_mem": lambda: track(drag, pos, vel, rad, 2500.0, output_every=1, **kw),
@@ -251,7 +264,7 @@ def main() -> None:
     print("memory: " + ("freed memory kept by glibc (--warm-memory)" if warm else "as the system gives it"))
     print(
         f"{'field':10s} {'N':>8s} {'track/passes':>13s} {'track/2compute':>15s} {'us/p-step':>10s} "
-        f"{'rec mem/none':>13s} {'rec nc/none':>12s}"
+        f"{'rec mem/none':>13s} {'rec nc/none':>12s} {'bytes/track':>12s}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n, steps in ((10_000, 200), (100_000, 20), (1_000_000, 4)):
@@ -260,7 +273,7 @@ def main() -> None:
                 print(
                     f"{name:10s} {n:8d} {b['track'] / b['passes']:13.2f} {b['track'] / b['computes']:15.2f} "
                     f"{b['track'] / (steps * n) * 1e6:10.3f} {b['rec_mem'] / b['track']:13.2f} "
-                    f"{b['rec_nc'] / b['track']:12.2f}"
+                    f"{b['rec_nc'] / b['track']:12.2f} {b['raw'] / b['track']:12.2f}"
                 )
     print(f"load average {os.getloadavg()[0]:.2f}")
     t = threads()
