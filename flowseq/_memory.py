@@ -9,7 +9,7 @@ everywhere, and much cheaper on a virtual machine whose host takes back
 the guest's free memory (measured on the 2-core development VM: 0.5-0.9 ms
 per MiB mapped with ``MAP_POPULATE``, 8-14 ms per MiB faulted page by page).
 
-Elsewhere (no ``MAP_POPULATE``), and for small arrays, it is ``np.empty``.
+Elsewhere (no ``MAP_POPULATE``), and below :data:`PREFAULT_MIN_BYTES`, it is ``np.empty``.
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ from numpy.typing import DTypeLike
 
 __all__ = ["PREFAULT_MIN_BYTES", "prefaulted"]
 
-#: arrays smaller than this come from ``np.empty`` (the allocator's own pools)
-PREFAULT_MIN_BYTES = 1 << 20
+#: arrays smaller than this come from ``np.empty``: below glibc's largest mmap threshold
+#: (32 MiB) the allocator may hand back memory a previous run freed, already in memory
+PREFAULT_MIN_BYTES = 32 << 20
 
 
 def prefaulted(shape: tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndarray:

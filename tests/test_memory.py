@@ -19,7 +19,7 @@ def _mapping(a: np.ndarray):
 
 @pytest.mark.skipif(not hasattr(mmap, "MAP_POPULATE"), reason="MAP_POPULATE is Linux's")
 def test_a_large_array_is_its_own_writable_mapping(rng):
-    shape = (6, 5, PREFAULT_MIN_BYTES // 8)
+    shape = (3, 3, PREFAULT_MIN_BYTES // 72 + 1)  # just over the threshold
     a = prefaulted(shape)
     assert a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable
     assert isinstance(_mapping(a), mmap.mmap)
@@ -37,4 +37,4 @@ def test_small_arrays_and_other_dtypes():
     assert not isinstance(_mapping(small), mmap.mmap)  # from the allocator's pools
     big = prefaulted((PREFAULT_MIN_BYTES // 4 + 1,), np.float32)
     big[:] = 1.5
-    assert big.dtype == np.float32 and float(big.sum()) == 1.5 * big.size
+    assert big.dtype == np.float32 and bool(np.all(big == 1.5))
