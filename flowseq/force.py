@@ -40,7 +40,7 @@ from .grid import Grid
 from .kernels import args as _args
 from .kernels import drag as _kd
 from .kernels._jit import run
-from .kernels.mrf import MRF_ROW, mrf_row
+from .kernels.mrf import mrf_row
 from .particles import as_points, check_out, fmt_point, particle_arrays
 from .regions import Region
 from .source import FieldSource, Frames, as_source, pack_frames
@@ -95,7 +95,7 @@ def _first_nonfinite(**arrays) -> tuple[int, str, float] | None:
 # ==========================================================================
 # DragForce
 
-_NO_MRF = np.zeros((0, MRF_ROW))
+_NO_MRF = None  # no MRF region: the kernels' compilation without the MRF code
 _NO_FLUID = np.zeros((1, 3))  # the kernel's fluid output when none is asked for
 _NO_RHO = {
     np.dtype(t): np.zeros(1, dtype=t) for t in (np.float32, np.float64)
@@ -269,7 +269,7 @@ class DragForce:
             raise FlowseqError("a FlowSequence needs a time: pass time=... to compute() / fluid_velocity()")
         return self._pack(self.source.frames_at(time, self._names, npoints=npoints))
 
-    def _mrf_rows(self, time) -> np.ndarray:
+    def _mrf_rows(self, time) -> np.ndarray | None:
         if not self.mrf:
             return _NO_MRF
         if time is None:

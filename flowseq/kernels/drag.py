@@ -18,7 +18,8 @@ Arguments come in groups (tuples), built once per ``DragForce`` or per call:
     rho_constant, attenuate, smallest_bin)`` and flags ``(interp, use_rho,
     check_mesh, want_fluid)`` (fluid pass: ``(interp, use_rho, want_rho)``).
 ``mrf``
-    float64 ``(M, MRF_ROW)`` (:mod:`.mrf`), M = 0 for none.
+    float64 ``(M, MRF_ROW)`` (:mod:`.mrf`), or None without an MRF region
+    (a type of its own: numba drops the MRF code from that compilation).
 ``outs``
     ``(force (N,3) float64, fluid (N,3) or (1,3) float64, status (N,) int8)``.
 
@@ -62,7 +63,6 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
     """
     (u0, u1, u2, u3), (r0, r1, r2, r3) = frames
     w0, w1, w2, w3 = tw
-    nmrf = mrf.shape[0]
     # MRF frame of the current particle (identity until a region holds it)
     org = (0.0, 0.0, 0.0)
     rpos = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -75,14 +75,14 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
         y = np.float64(pos[i, 1])
         z = np.float64(pos[i, 2])
         m = -1
-        if nmrf > 0:
-            for j in range(nmrf):
+        if mrf is not None:  # None (no MRF) is a type: that compilation has none of the MRF code
+            for j in range(mrf.shape[0]):
                 code, rp = mrf_params(mrf, j)
                 if inside(code, rp, x, y, z):
                     m = j
                     break
         sx, sy, sz = x, y, z
-        if m >= 0:
+        if mrf is not None and m >= 0:
             if m != loaded:
                 org, rpos, rvel, omega, relative = mrf_frame(mrf, m)
                 loaded = m
@@ -121,7 +121,7 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
                     else:
                         vx, vy, vz = bin3(u3, b)
                     ux, uy, uz = ux + w3 * vx, uy + w3 * vy, uz + w3 * vz
-        if m >= 0:
+        if mrf is not None and m >= 0:
             ux, uy, uz = rotate(rvel, ux, uy, uz)
             rx, ry, rz = x - org[0], y - org[1], z - org[2]
             ux += relative * (omega[1] * rz - omega[2] * ry)
