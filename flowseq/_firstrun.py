@@ -7,7 +7,7 @@ before it looks hung.  :func:`warm_up` runs one step of the run to come
 progress bar starts, and when the on-disk cache does not hold the kernels it
 uses, it first says so, once, on stderr (:func:`compile_notice`)::
 
-    flowseq: compiling flowseq's kernels for this machine, once: about 9 s
+    flowseq: compiling flowseq's kernels for this machine, once: about 6 s
 
 The command line (:mod:`flowseq.cli.track`) and the bundled sample
 (:func:`flowseq.tracking.run_sample`) call it; a library caller may too.
@@ -30,7 +30,7 @@ __all__ = ["COMPILE_SECONDS", "uncompiled", "compile_notice", "warm_up"]
 #: development machine (the notice's estimate; parallel twins take about as long again):
 #: the tracker's fused step (with the gather every pass shares), the fluid pass, and the
 #: drag pass with the unfused integrator (a drag that is not a DragForce)
-COMPILE_SECONDS = {"step": 6.0, "fluid": 0.7, "drag": 6.0}
+COMPILE_SECONDS = {"step": 5.5, "fluid": 0.7, "drag": 6.0}
 
 
 def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list]:
