@@ -33,14 +33,15 @@ shared: the load average is printed before and after.
     python benchmarks/bench_track.py --warm-memory  # the same, glibc keeping freed memory (see below)
     python benchmarks/bench_track.py --threads      # (internal) one thread-scaling run
 
-On a virtual machine that hands freed memory back to its host (virtio-balloon
-free page reporting, as on the development machine), memory freed a few
-seconds earlier costs up to ~15 ms/MB to touch again: every run pays it for
-the arrays it fills, recording in memory most (48 bytes per particle and
-record; flowseq maps that block with ``MAP_POPULATE``, which faults it in
-15-25x faster, see :mod:`flowseq._memory`).  ``--warm-memory`` runs with
-glibc keeping freed memory in the process (``MALLOC_MMAP_MAX_=0``,
-``MALLOC_TRIM_THRESHOLD_`` huge), which measures the work alone.
+On the development VM a transparent huge page costs 10-14 ms/MB the first
+time it is touched (4 KiB pages: 0.4 ms/MB), and numpy asks for huge pages
+for every array of 4 MiB and more: every run pays it for the large arrays it
+fills, unless glibc hands back memory the process freed earlier, already
+touched.  The recording block in memory (48 bytes per particle and record)
+is mapped by flowseq itself, in 4 KiB pages faulted in at once
+(:mod:`flowseq._memory`).  ``--warm-memory`` runs with glibc keeping freed
+memory in the process (``MALLOC_MMAP_MAX_=0``, ``MALLOC_TRIM_THRESHOLD_``
+huge), which measures the work alone.
 """
 
 from __future__ import annotations

@@ -1,13 +1,17 @@
-"""Large arrays whose memory is mapped and faulted in at once, before a run fills them.
+"""Large arrays whose memory is mapped and faulted in at once, in small pages, before a run fills them.
 
 A run that records in memory knows at its start how much it will hold (the
 records times the particles times 48 bytes: 4.8 GB for 10⁶ particles and
-100 records).  :func:`prefaulted` maps that memory with ``MAP_POPULATE``, so
-the kernel faults every page in within one call, instead of the run taking
-one page fault per 4 KiB as it fills the array.  On Linux that is cheaper
-everywhere, and much cheaper on a virtual machine whose host takes back
-the guest's free memory (measured on the 2-core development VM: 0.5-0.9 ms
-per MiB mapped with ``MAP_POPULATE``, 8-14 ms per MiB faulted page by page).
+100 records).  ``np.empty`` asks the kernel for transparent huge pages for
+arrays of 4 MiB and more (numpy's ``madvise(MADV_HUGEPAGE)``), and the run
+then faults them in one 2 MiB page at a time as it fills the array.
+:func:`prefaulted` maps the memory itself, with ``MAP_POPULATE`` and
+without that advice, so the kernel faults every (4 KiB) page in within one
+call.  Measured on the 2-core development VM (480 MiB, fresh process each
+time): 0.3-0.4 ms per MiB mapped this way, 0.4 ms per MiB faulted in 4 KiB
+pages by the run, 10-14 ms per MiB in huge pages (the host backs each 2 MiB
+page when it is first touched).  A write-once record gains nothing from
+huge pages; the fields the kernels gather from at random keep them.
 
 Elsewhere (no ``MAP_POPULATE``), and below :data:`PREFAULT_MIN_BYTES`, it is ``np.empty``.
 """

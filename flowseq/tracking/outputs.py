@@ -205,7 +205,8 @@ class TrajectoryWriter:
         # blocks of observations not yet written: (times (k,), positions, velocities, spin or None), each (3, k, n)
         self._buffer: list[tuple] = []
         self._buffered = 0
-        self._exit_time: np.ndarray | None = None
+        self._exit_time: np.ndarray | None = None  # the exit times to write at the next sync
+        self._exit_buffer: np.ndarray | None = None
         #: observations in the file and synced (another process sees them; they survive a kill)
         self.n_written = 0
         self._n_put = 0  # observations in the file, synced or not
@@ -273,7 +274,12 @@ class TrajectoryWriter:
             only used) when the writer was made with ``spin=True``.
         """
         if exit_time is not None:
-            self._exit_time = np.array(exit_time, dtype=np.float64)
+            # copied into one buffer for the run (a new 8 MB array per observation at 1e6 particles
+            # would be faulted in again and again)
+            if self._exit_buffer is None:
+                self._exit_buffer = np.empty(self.n)
+            np.copyto(self._exit_buffer, exit_time)
+            self._exit_time = self._exit_buffer
         if self.spin and spin is None:
             raise ValueError(f"{self.part} records the spin: append needs spin=")
         arrays = (positions, velocities, spin) if self.spin else (positions, velocities)
