@@ -33,8 +33,12 @@ __all__ = ["COMPILE_SECONDS", "uncompiled", "compile_notice", "warm_up"]
 COMPILE_SECONDS = {"step": 5.5, "fluid": 0.7, "drag": 6.0}
 
 
-def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list]:
-    """The dispatchers a run of ``n`` particles calls, by group of :data:`COMPILE_SECONDS`."""
+def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list[tuple[Any, bool]]]:
+    """The dispatchers a run of ``n`` particles calls, by group of :data:`COMPILE_SECONDS`.
+
+    Each with whether it takes the MRF rows (``mrf``: an array, or None
+    without an MRF region, which numba compiles separately).
+    """
     from .kernels import drag as kd
     from .kernels import integrate as ki
     from .kernels import step as ks
@@ -42,29 +46,47 @@ def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list]:
 
     twin = 0 if n < PARALLEL_MIN else 1
     if fused:
-        groups = {"step": [kd.gather_block, ks.stage[twin], ks.first_exits]}
+        groups = {"step": [(kd.gather_block, True), (ks.stage[twin], True), (ks.first_exits, False)]}
     else:
-        groups = {"drag": [kd.gather_block, kd.drag[twin], ki.rates, ki.advance]}
+        groups = {"drag": [(kd.gather_block, True), (kd.drag[twin], True), (ki.rates, False), (ki.advance, False)]}
     if fluid:
-        groups["fluid"] = [kd.fluid[twin]]
+        groups["fluid"] = [(kd.fluid[twin], True)]
     return groups
 
 
-def _cached(dispatcher) -> bool:
-    """Whether numba's on-disk cache holds a compilation of ``dispatcher`` for this source (and machine)."""
+def _signatures(dispatcher) -> list[tuple]:
+    """The argument types of every compilation of ``dispatcher``: in this process, and in numba's on-disk cache."""
+    sigs = [tuple(sig) for sig in dispatcher.signatures]
+    cache = getattr(dispatcher, "_cache", None)
+    if cache is not None and hasattr(cache, "_cache_file"):
+        sigs += [tuple(key[0]) for key in cache._cache_file._load_index()]
+    return sigs
+
+
+def _cached(dispatcher, takes_mrf: bool = False, mrf: bool = False) -> bool:
+    """Whether ``dispatcher`` has a compilation for a run with (``mrf``) or without an MRF region.
+
+    Looks in this process and in numba's on-disk cache (for this source and machine).
+    """
+    from numba.core import types
+
     try:
-        return bool(dispatcher.signatures) or bool(dispatcher._cache._cache_file._load_index())
+        sigs = _signatures(dispatcher)
     except Exception:  # numba's cache layout is private: when unsure, say nothing
         return True
+    if not takes_mrf:
+        return bool(sigs)
+    return any(any(isinstance(t, types.NoneType) for t in sig) != mrf for sig in sigs)
 
 
-def uncompiled(n: int, *, fluid: bool = False, fused: bool = True) -> list[str]:
+def uncompiled(n: int, *, fluid: bool = False, fused: bool = True, mrf: bool = False) -> list[str]:
     """The groups of kernels (keys of :data:`COMPILE_SECONDS`) a run of ``n`` particles would compile.
 
-    ``fused``: the run's drag is a :class:`~flowseq.DragForce` (the tracker's fused step).
+    ``fused``: the run's drag is a :class:`~flowseq.DragForce` (the tracker's
+    fused step); ``mrf``: it has an MRF region.
     """
     groups = _kernels(n, fluid, fused)
-    return [name for name, kernels in groups.items() if not all(_cached(k) for k in kernels)]
+    return [name for name, kernels in groups.items() if not all(_cached(k, m, mrf) for k, m in kernels)]
 
 
 def compile_notice(groups: list[str], n: int, stream: TextIO | None = None) -> None:
@@ -120,14 +142,15 @@ def warm_up(
 
     n = len(np.atleast_2d(np.asarray(positions)))
     clock = _time.perf_counter()
-    missing = uncompiled(n, fluid=fluid, fused=FusedModel.usable(drag))
+    base = getattr(drag, "drag", drag)  # a FluidForces: its DragForce's kernels
+    missing = uncompiled(n, fluid=fluid, fused=FusedModel.usable(drag), mrf=bool(getattr(base, "mrf", ())))
     if missing and notice:
         compile_notice(missing, n)
     h = min(float(dt), float(t_end) - float(t_start))
     if h > 0:
         track(drag, positions, velocities, radii, particle_density, t_start=t_start, t_end=t_start + h, dt=h, **options)
     if fluid:
-        # a time inside the first step: sequences blend there, as in the run
-        base = getattr(drag, "drag", drag)  # a FluidForces: the plot samples its DragForce
+        # a time inside the first step: sequences blend there, as in the run (a FluidForces: the plot
+        # samples its DragForce)
         base.fluid_velocity(np.asarray(positions, dtype=np.float64), time=t_start + 0.5 * max(h, 0.0))
     return _time.perf_counter() - clock if missing else 0.0

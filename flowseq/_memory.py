@@ -11,7 +11,11 @@ call.  Measured on the 2-core development VM (480 MiB, fresh process each
 time): 0.3-0.4 ms per MiB mapped this way, 0.4 ms per MiB faulted in 4 KiB
 pages by the run, 10-14 ms per MiB in huge pages (the host backs each 2 MiB
 page when it is first touched).  A write-once record gains nothing from
-huge pages; the fields the kernels gather from at random keep them.
+huge pages; the fields the kernels gather from at random keep them.  (With
+transparent huge pages set to ``always`` rather than ``madvise``, the kernel
+may still back the mapping with huge pages; ``MAP_POPULATE`` then faults them
+in at once.)  The whole block is committed when it is made: a run whose
+records do not fit in memory fails at its start, not after hours.
 
 Elsewhere (no ``MAP_POPULATE``), and below :data:`PREFAULT_MIN_BYTES`, it is ``np.empty``.
 """
@@ -31,12 +35,13 @@ __all__ = ["PREFAULT_MIN_BYTES", "prefaulted"]
 PREFAULT_MIN_BYTES = 32 << 20
 
 
-def prefaulted(shape: tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndarray:
+def prefaulted(shape: int | tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndarray:
     """An uninitialised C-contiguous array of ``shape``, its pages already in memory.
 
     The array owns its mapping (through its ``base``): the memory is
     returned to the system when the last view of it goes away.
     """
+    shape = tuple(int(k) for k in np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
     dtype = np.dtype(dtype)
     nbytes = math.prod(shape) * dtype.itemsize
     flags = getattr(mmap, "MAP_POPULATE", 0)
@@ -44,6 +49,6 @@ def prefaulted(shape: tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndar
         return np.empty(shape, dtype)
     try:
         buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | flags)
-    except OSError:  # no such mapping here (or no memory for it now): the allocator's way
+    except (OSError, OverflowError, ValueError):  # no such mapping here, or not this size: the allocator's way
         return np.empty(shape, dtype)
     return np.frombuffer(buf, dtype=dtype).reshape(shape)

@@ -353,7 +353,7 @@ class DragForce:
             self._raise_status(tally(DRAG_COUNTS, counts), status, pos, vel, rad, t)
         return out
 
-    def kernel_inputs(self, time: float | None, n: int) -> tuple[np.ndarray, tuple, np.ndarray]:
+    def kernel_inputs(self, time: float | None, n: int) -> tuple[np.ndarray, tuple, np.ndarray | None]:
         """What the drag pass needs at ``time`` for ``n`` particles: ``(params, frames, mrf)``.
 
         The groups of :mod:`flowseq.kernels.drag` (``params`` a fresh copy with

@@ -128,3 +128,24 @@ def test_cli_on_exit_continue_keeps_the_old_behaviour(tmp_path, monkeypatch):
 @pytest.mark.parametrize("fused", [True, False])
 def test_uncompiled_lists_known_groups(n, fused):
     assert set(_firstrun.uncompiled(n, fluid=True, fused=fused)) <= set(_firstrun.COMPILE_SECONDS)
+
+
+class _Dispatcher:
+    """A stand-in for a numba dispatcher: compiled for the given argument types, no on-disk cache."""
+
+    def __init__(self, *signatures):
+        self.signatures = list(signatures)
+
+
+def test_a_compilation_counts_only_for_runs_with_the_same_mrf_kind():
+    from numba.core import types
+
+    array = types.float64[:, :]
+    without = _Dispatcher((array, types.none))  # compiled for a run without an MRF region (mrf=None)
+    with_mrf = _Dispatcher((array, array))
+    assert _firstrun._cached(without, True, mrf=False)
+    assert not _firstrun._cached(without, True, mrf=True)
+    assert _firstrun._cached(with_mrf, True, mrf=True)
+    assert not _firstrun._cached(with_mrf, True, mrf=False)
+    assert not _firstrun._cached(_Dispatcher(), True, mrf=False)  # nothing compiled
+    assert _firstrun._cached(with_mrf, False, mrf=False)  # a kernel without MRF rows: any compilation

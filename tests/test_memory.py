@@ -38,3 +38,9 @@ def test_small_arrays_and_other_dtypes():
     big = prefaulted((PREFAULT_MIN_BYTES // 4 + 1,), np.float32)
     big[:] = 1.5
     assert big.dtype == np.float32 and bool(np.all(big == 1.5))
+
+
+def test_a_plain_int_shape_as_for_np_empty():
+    assert prefaulted(5).shape == (5,)
+    assert prefaulted((2, 3), np.int32).shape == (2, 3)
+    assert prefaulted(0).shape == (0,)

@@ -276,3 +276,14 @@ def test_killed_run_leaves_the_synced_observations(tmp_path):
         np.testing.assert_allclose(ds["time"].values, 0.1 * np.arange(8), atol=1e-12)
         assert np.all(np.diff(ds["z"].values[:, 0]) < 0)  # falling
         assert ds.attrs["flowseq_complete"] == 0
+
+
+def test_writer_takes_one_exit_time_per_particle(tmp_path):
+    pos = np.zeros((3, 3))
+    with TrajectoryWriter(tmp_path / "t.nc", 3) as w:
+        with pytest.raises(ValueError, match=r"exit_time must have shape \(3,\), one per particle, got \(2,\)"):
+            w.append(0.0, pos, pos, exit_time=[1.0, 2.0])
+        w.append(0.0, pos, pos, exit_time=[None, 0.5, np.nan])  # None: not left (NaN), as before
+        w.append(1.0, pos, pos, exit_time=[0.7, 0.5, np.nan])  # the last exit times given are the file's
+    ds = open_trajectories(tmp_path / "t.nc")
+    np.testing.assert_array_equal(ds["exit_time"].values, [0.7, 0.5, np.nan])

@@ -248,7 +248,7 @@ def read_points(
             )
         # two passes over the file (the lattice, then the values): one progress bar for both
         passes = (coords_reader(), reader())
-        bar = _two_pass_bar(path, passes) if progress is True else None
+        bar = _two_pass_bar(path, passes) if progress else None
         collector = _binning.LatticeCollector()
         try:
             _binning.run(passes[0], collector)

@@ -1,7 +1,8 @@
 """Rotating (MRF) regions inside kernels: the packed row of one region, and its helpers.
 
-MRF regions reach the kernels as the rows of a float64 ``(M, MRF_ROW)`` array
-(M = 0 for none), each built by :func:`mrf_row` at the call's time.
+MRF regions reach the kernels as the rows of a float64 ``(M, MRF_ROW)`` array,
+each built by :func:`mrf_row` at the call's time; without an MRF region the
+kernels get None, a type of its own (numba then compiles none of the MRF code).
 """
 
 from __future__ import annotations

@@ -276,6 +276,9 @@ class TrajectoryWriter:
         if exit_time is not None:
             # copied into one buffer for the run (a new 8 MB array per observation at 1e6 particles
             # would be faulted in again and again)
+            exit_time = np.asarray(exit_time, dtype=np.float64)
+            if exit_time.shape != (self.n,):
+                raise ValueError(f"exit_time must have shape ({self.n},), one per particle, got {exit_time.shape}")
             if self._exit_buffer is None:
                 self._exit_buffer = np.empty(self.n)
             np.copyto(self._exit_buffer, exit_time)

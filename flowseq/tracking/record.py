@@ -73,9 +73,15 @@ def _block_size(flush_every: int, n: int, components: int = 6) -> int:
 
 
 class _Block:
-    """Records in the file's layout: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``."""
+    """Records in the file's layout: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``.
 
-    def __init__(self, size: int, n: int, components: int) -> None:
+    A block for the file also holds ``exits``, the exit times at its last
+    record (one buffer per block: the writer reads it while the stepping
+    fills the other block).
+    """
+
+    def __init__(self, size: int, n: int, components: int, exits: bool = False) -> None:
+        self.exits = np.full(n, np.nan) if exits else None
         self.states = prefaulted((components, size, n))  # a run's worth in memory: faulted in at once
         self.times = np.empty(size)
         self.k = 0  # records held
@@ -159,11 +165,10 @@ class Recorder:
             self._free = queue.Queue()
             size = min(_block_size(self.writer.flush_every, n, components), n_records)
             for _ in range(_FILE_BLOCKS):
-                self._free.put(_Block(size, n, components))
+                self._free.put(_Block(size, n, components, exits=True))
             self._block: _Block | None = None
         else:
             self._block = _Block(n_records, n, components)  # the whole run
-        self._exits: np.ndarray | None = None
         has_files = self.writer is not None or self.vtk_writer is not None
         self._background = _Background(self._write, _QUEUE_SIZE, self._release) if has_files else None
 
@@ -211,8 +216,8 @@ class Recorder:
         block.k = j + 1
         if self._background is None:
             return
-        if self.writer is not None and (exits_changed or self._exits is None):
-            self._exits = self.exit_time.copy()  # the file's exit times: those of its last record
+        if block.exits is not None and (exits_changed or j == 0):
+            np.copyto(block.exits, self.exit_time)  # the file's exit times: those of the block's last record
         if self.vtk_writer is not None:
             self._background.put(("vtk", block, j))
         if self.writer is not None and block.full:
@@ -225,7 +230,7 @@ class Recorder:
     def _hand_over(self) -> None:
         """Give the block being filled to the writer thread, with the exit times known now."""
         block, self._block = self._block, None
-        self._background.put(("file", block, self._exits))
+        self._background.put(("file", block, block.exits))
 
     def settle(self) -> None:
         """Wait until every recorded state is written (and raise the writer's error, if any)."""
