@@ -41,7 +41,7 @@ def prefaulted(shape: int | tuple[int, ...], dtype: DTypeLike = np.float64) -> n
     The array owns its mapping (through its ``base``): the memory is
     returned to the system when the last view of it goes away.
     """
-    shape = tuple(int(k) for k in np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
+    shape = (int(shape),) if np.ndim(shape) == 0 else tuple(int(k) for k in shape)
     dtype = np.dtype(dtype)
     nbytes = math.prod(shape) * dtype.itemsize
     flags = getattr(mmap, "MAP_POPULATE", 0)

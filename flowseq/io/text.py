@@ -238,46 +238,42 @@ def read_points(
     if not regular_mesh:
         interpolate = True
     inferred = isinstance(grid, str)
-    if inferred:
-        if grid != "infer":
-            raise FlowseqError(f"grid must be a Grid or 'infer', got {grid!r}")
-        if not regular_mesh:
-            raise FlowseqError(
-                "grid='infer' needs points on a regular lattice; for scattered points (regular_mesh=False) "
-                "give region= and binsize="
-            )
-        # two passes over the file (the lattice, then the values): one progress bar for both
-        passes = (coords_reader(), reader())
-        bar = _two_pass_bar(path, passes) if progress else None
-        collector = _binning.LatticeCollector()
-        try:
-            _binning.run(passes[0], collector)
+    bar = None  # with an inferred grid, one progress bar over both passes (the lattice, then the values)
+    try:
+        if inferred:
+            if grid != "infer":
+                raise FlowseqError(f"grid must be a Grid or 'infer', got {grid!r}")
+            if not regular_mesh:
+                raise FlowseqError(
+                    "grid='infer' needs points on a regular lattice; for scattered points (regular_mesh=False) "
+                    "give region= and binsize="
+                )
+            coords, rows = coords_reader(), reader()
+            if progress:
+                bar = _two_pass_bar(path, (coords, rows))
+            collector = _binning.LatticeCollector()
+            _binning.run(coords, collector)
             grid = _binning.infer_lattice(collector, path, complete=not interpolate)
-            arrays = _bin_values(grid, layout, path, interpolate, inferred, reader, passes[1])
-        finally:
-            if bar is not None:
-                bar.close()
-    elif not isinstance(grid, Grid):
-        raise FlowseqError(f"grid must be a Grid or 'infer', got {type(grid).__name__}")
-    else:
-        arrays = _bin_values(grid, layout, path, interpolate, inferred, reader, reader(progress))
+        elif not isinstance(grid, Grid):
+            raise FlowseqError(f"grid must be a Grid or 'infer', got {type(grid).__name__}")
+        else:
+            rows = reader(progress)
+        if interpolate:
+            sink = _binning.MeanBinner(grid, layout, path)
+        else:
+            sink = _binning.ExactBinner(grid, layout, path, rescan=lambda: iter(reader()))
+            if inferred:
+                sink = _binning.InferHint(sink)
+        arrays = _binning.run(rows, sink)
+    finally:
+        if bar is not None:
+            bar.close()
     attrs = {
         "source": os.fspath(path),
         "source_format": source_format,
         "read_mode": "interpolate" if interpolate else "exact",
     }
     return make_field(grid, arrays, attrs=attrs, units=units)
-
-
-def _bin_values(grid, layout, path, interpolate: bool, inferred: bool, reader, rows) -> dict:
-    """The value arrays of ``grid`` from the rows ``rows`` (means of each bin, or exactly one row per cell)."""
-    if interpolate:
-        sink = _binning.MeanBinner(grid, layout, path)
-    else:
-        sink = _binning.ExactBinner(grid, layout, path, rescan=lambda: iter(reader()))
-        if inferred:
-            sink = _binning.InferHint(sink)
-    return _binning.run(rows, sink)
 
 
 def _two_pass_bar(path: str | os.PathLike, passes: Sequence[RowReader]):

@@ -205,8 +205,8 @@ class TrajectoryWriter:
         # blocks of observations not yet written: (times (k,), positions, velocities, spin or None), each (3, k, n)
         self._buffer: list[tuple] = []
         self._buffered = 0
-        self._exit_time: np.ndarray | None = None  # the exit times to write at the next sync
-        self._exit_buffer: np.ndarray | None = None
+        self._exit_time: np.ndarray | None = None  # the last exit times given (one buffer for the run)
+        self._exits_pending = False  # they are not in the file yet
         #: observations in the file and synced (another process sees them; they survive a kill)
         self.n_written = 0
         self._n_put = 0  # observations in the file, synced or not
@@ -279,10 +279,10 @@ class TrajectoryWriter:
             exit_time = np.asarray(exit_time, dtype=np.float64)
             if exit_time.shape != (self.n,):
                 raise ValueError(f"exit_time must have shape ({self.n},), one per particle, got {exit_time.shape}")
-            if self._exit_buffer is None:
-                self._exit_buffer = np.empty(self.n)
-            np.copyto(self._exit_buffer, exit_time)
-            self._exit_time = self._exit_buffer
+            if self._exit_time is None:
+                self._exit_time = np.empty(self.n)
+            np.copyto(self._exit_time, exit_time)
+            self._exits_pending = True
         if self.spin and spin is None:
             raise ValueError(f"{self.part} records the spin: append needs spin=")
         arrays = (positions, velocities, spin) if self.spin else (positions, velocities)
@@ -372,9 +372,9 @@ class TrajectoryWriter:
             self._buffered = 0
         if not sync:
             return
-        if self._exit_time is not None:
+        if self._exits_pending:
             self._nc["exit_time"][:] = self._exit_time
-            self._exit_time = None
+            self._exits_pending = False
         self._nc.sync()
         self.n_written = self._n_put
 
