@@ -37,6 +37,10 @@ import math
 import numpy as np
 from numba import njit
 
+from ..kernels._cache import install
+
+install()  # flowseq's cache folders, before the first kernel here is defined
+
 __all__ = [
     "ERR_NONE",
     "ERR_NCOLS",

@@ -15,6 +15,11 @@ from typing import Any
 import numba
 from numba import njit
 
+from . import _cache
+
+# before any kernel is defined: numba picks a function's cache folder when it is decorated
+_cache.install()
+
 __all__ = ["JIT", "SCALAR", "PARALLEL_MIN", "BLOCK_SIZE", "CHUNK_BLOCKS", "twins", "run"]
 
 #: options of every kernel: cached on disk, IEEE arithmetic, no GIL
