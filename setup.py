@@ -30,16 +30,19 @@ class BuildWithKernels(build_py):
         # a cache left in build/lib by an earlier build belongs to other sources
         shutil.rmtree(Path(self.build_lib) / "flowseq" / "_jitcache", ignore_errors=True)
         env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        env["PYTHONDONTWRITEBYTECODE"] = "1"  # the wheel carries the kernels, not this Python's bytecode
         env["PYTHONPATH"] = os.pathsep.join([str(Path(self.build_lib).resolve()), env.get("PYTHONPATH", "")])
         cmd = [sys.executable, "-m", "flowseq._precompile", str(HERE / "data_samples")]
         try:
-            done = subprocess.run(cmd, env=env, cwd=self.build_lib, capture_output=True, text=True, timeout=900)
+            done = subprocess.run(
+                cmd, env=env, cwd=self.build_lib, capture_output=True, text=True, errors="replace", timeout=300
+            )
+            failed = None if done.returncode == 0 else (done.stderr.strip().splitlines() or ["no output"])[-1]
         except (OSError, subprocess.SubprocessError) as exc:
-            self.warn(f"flowseq: kernels not precompiled ({exc}); they compile on first use")
-            return
-        if done.returncode != 0:
-            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-            self.warn(f"flowseq: kernels not precompiled ({last}); they compile on first use")
+            failed = str(exc)
+        if failed is not None:  # ship no half-made cache
+            shutil.rmtree(Path(self.build_lib) / "flowseq" / "_jitcache", ignore_errors=True)
+            self.warn(f"flowseq: kernels not precompiled ({failed}); they compile on first use")
         else:
             self.announce(done.stdout.strip(), level=2)
 

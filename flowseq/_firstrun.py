@@ -55,11 +55,13 @@ def _kernels(n: int, fluid: bool, fused: bool = True) -> dict[str, list[tuple[An
 
 
 def _signatures(dispatcher) -> list[tuple]:
-    """The argument types of every compilation of ``dispatcher``: in this process, and in numba's on-disk cache."""
+    """The argument types of every compilation of ``dispatcher``: in this process, and in the on-disk cache for this CPU."""
     sigs = [tuple(sig) for sig in dispatcher.signatures]
     cache = getattr(dispatcher, "_cache", None)
     if cache is not None and hasattr(cache, "_cache_file"):
-        sigs += [tuple(key[0]) for key in cache._cache_file._load_index()]
+        # an index key is (signature, target machine, code hashes): only this machine's entries load
+        machine = dispatcher.targetctx.codegen().magic_tuple()
+        sigs += [tuple(key[0]) for key in cache._cache_file._load_index() if key[1] == machine]
     return sigs
 
 

@@ -53,7 +53,8 @@ def precompile(sample: str | os.PathLike | None = None) -> Path:
     pos, _, rad = seed_particles(Block(*SAMPLE_DEFAULTS["seed_block"]), 8, SAMPLE_DEFAULTS["radius"], seed=0)
     drag.compute(pos, 0.0 * pos, rad, time=0.0)
     root = cache_root()
-    assert root.parent == SHIPPED, root
+    if root is None or root.parent != SHIPPED:
+        raise FlowseqError(f"the kernels were not cached in {SHIPPED} (the package folder is not writable)")
     (root / MARKER).write_text(
         f"numba {numba.__version__}, python {sys.version.split()[0]}, digest {source_digest()}\n"
     )

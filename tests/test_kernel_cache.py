@@ -60,6 +60,9 @@ def test_the_digest_follows_the_contents_of_every_source_file_not_their_times(tm
     assert changed != digest
     (package / "extra.py").write_text("")
     assert _cache.source_digest.__wrapped__(package) not in (digest, changed)
+    # no source to hash (a zip or sourceless install): flowseq's folders are not used
+    assert _cache.source_digest.__wrapped__(tmp_path / "empty") == ""
+    assert _cache.cache_roots(tmp_path / "empty") == []
 
 
 def test_flowseq_kernels_are_cached_under_the_digest_and_other_code_is_not(tmp_path):
@@ -76,7 +79,28 @@ def test_flowseq_kernels_are_cached_under_the_digest_and_other_code_is_not(tmp_p
 def test_an_unwritable_cache_folder_falls_back_to_numbas_locators(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    assert _cache._prepared.__wrapped__(blocker / "flowseq" / "0123456789abcdef") is False
+    assert _cache._prepared.__wrapped__(blocker / "flowseq" / "0123456789abcdef", tmp_path / "none") is False
+
+
+def test_a_read_only_install_seeds_the_users_cache_and_an_unwritable_cache_dir_is_passed_over(tmp_path, monkeypatch):
+    package = _copy_package(tmp_path / "site")
+    digest = _cache.source_digest.__wrapped__(package)
+    shipped = package / "_jitcache" / digest
+    (shipped / "kernels").mkdir(parents=True)
+    (shipped / _cache.MARKER).write_text("")
+    (shipped / "kernels" / "k.nbi").write_bytes(b"entry")
+    user = tmp_path / "user"
+    writable = _cache._writable
+    # a read-only site-packages (the tests may run as root, for whom no folder is read-only)
+    monkeypatch.setattr(_cache, "_writable", lambda folder: package not in folder.parents and writable(folder))
+    monkeypatch.setattr(_cache, "_user_cache_dir", lambda: user)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for numba_cache_dir in ("", str(blocker / "numba")):  # unset; set but impossible to create
+        monkeypatch.setattr(numba.config, "CACHE_DIR", numba_cache_dir)
+        root = _cache.cache_root(package)
+        assert root is not None and root.parent.parent == user / "flowseq" and root.name == digest
+        assert (root / "kernels" / "k.nbi").read_bytes() == b"entry"  # the build's cache, copied
 
 
 def test_precompile_refuses_a_numba_cache_dir(monkeypatch, tmp_path):
