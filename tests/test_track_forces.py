@@ -7,6 +7,7 @@ import pytest
 
 import flowseq
 from flowseq.cli import main
+from flowseq.errors import ParticleInputError
 from flowseq.tracking import sample_drag
 
 OMEGA = 1.0
@@ -102,6 +103,35 @@ def test_spin_relaxes_to_half_the_vorticity_at_the_stokes_rate(tmp_path):
     assert mem["wz"].attrs["units"] == "rad s-1"
 
 
+def test_an_initial_spin_relaxes_to_half_the_vorticity_from_where_it_starts():
+    nu, rho, rho_p, r = 1e-6, 1000.0, 2500.0, 1e-4
+    ff = _forces(flowseq.Stokes(nu, rho), torque=True)
+    rate = 60 * nu * rho / (rho_p * (2 * r) ** 2)  # Re_r <= 2.5 d^2/nu = 0.1: Stokes
+    run = dict(t_end=5 / rate, dt=0.1 / rate, gravity=(0, 0, 0))
+    w0 = np.array([[0.3, -0.2, 2.5], [0.0, 0.0, -1.0]])
+    tr = flowseq.track(ff, [[0.0, 0.0, 0.0], [0.3, 0.2, 0.0]], None, r, rho_p, **run, angular_velocities=w0)
+    decay = np.exp(-rate * tr["time"].values)
+    for p in range(2):
+        # I dw/dt = pi mu d^3 (Omega/2 - w) with Omega/2 = (0, 0, OMEGA): w = Omega/2 + (w0 - Omega/2) e^(-rate t)
+        np.testing.assert_allclose(tr["wx"].values[p], w0[p, 0] * decay, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(tr["wy"].values[p], w0[p, 1] * decay, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(tr["wz"].values[p], OMEGA + (w0[p, 2] - OMEGA) * decay, rtol=1e-12, atol=1e-15)
+    # the spin does not move the particles without the Magnus lift: the translation is the one without spin
+    still = flowseq.track(ff, [[0.0, 0.0, 0.0], [0.3, 0.2, 0.0]], None, r, rho_p, **run)
+    np.testing.assert_array_equal(tr["x"].values, still["x"].values)
+
+
+def test_an_initial_spin_needs_forces_that_track_it():
+    ff = _forces(flowseq.Stokes(1e-6, 1000.0), torque=True)
+    run = dict(t_end=0.01, dt=0.01)
+    with pytest.raises(ParticleInputError, match=r"only a FluidForces with torque=True tracks .*add torque=True"):
+        flowseq.track(ff.drag, [[0.0, 0.0, 0.0]], None, 1e-4, 2500.0, **run, angular_velocities=[[0, 0, 1.0]])
+    with pytest.raises(ParticleInputError, match=r"angular_velocities has 1 rows but positions has 2"):
+        flowseq.track(ff, [[0.0, 0.0, 0.0], [0.1, 0, 0]], None, 1e-4, 2500.0, **run, angular_velocities=[[0, 0, 1.0]])
+    with pytest.raises(ParticleInputError, match=r"angular_velocities of particle 0 is not finite"):
+        flowseq.track(ff, [[0.0, 0.0, 0.0]], None, 1e-4, 2500.0, **run, angular_velocities=[[0, np.nan, 1.0]])
+
+
 def test_a_spinning_particle_outside_the_region_keeps_its_spin_and_a_stopped_one_stops():
     ff = _forces(flowseq.Stokes(1e-6, 1000.0), torque=True)
     # starts inside, spins up, falls out of the thin region and keeps its spin (no torque outside)
@@ -166,8 +196,21 @@ def test_track_dask_writes_the_spin(tmp_path):
     ff = _forces(flowseq.Stokes(1e-6, 1000.0), torque=True, pressure_gradient=True)
     pos = np.random.default_rng(0).uniform(-0.5, 0.5, (9, 3)) * [1, 1, 0.1]
     run = dict(t_end=0.05, dt=0.01)
-    ref = flowseq.track(ff, pos, None, 1e-4, 2500.0, **run)
+    spin = np.random.default_rng(1).normal(0.0, 2.0, (9, 3))  # one per particle: cut into the chunks too
+    ref = flowseq.track(ff, pos, None, 1e-4, 2500.0, **run, angular_velocities=spin)
     out = tmp_path / "dask.nc"
-    got = track_dask(ff, pos, None, 1e-4, 2500.0, **run, scheduler="local", n_workers=1, chunk_size=4, output=out)
+    got = track_dask(
+        ff,
+        pos,
+        None,
+        1e-4,
+        2500.0,
+        **run,
+        angular_velocities=spin,
+        scheduler="local",
+        n_workers=1,
+        chunk_size=4,
+        output=out,
+    )
     xr.testing.assert_allclose(got[["x", "y", "z", "wx", "wy", "wz"]].load(), ref[["x", "y", "z", "wx", "wy", "wz"]])
     assert flowseq.open_trajectories(out)["wz"].attrs["units"] == "rad s-1"

@@ -58,7 +58,7 @@ def _per_particle(name: str, value, n: int, ndim: int, allow_scalar: bool):
     return arr
 
 
-def _particle_inputs(positions, velocities, radii, particle_density) -> dict:
+def _particle_inputs(positions, velocities, radii, particle_density, angular_velocities=None) -> dict:
     """The particles' arrays checked for shape and length (their values are checked by track on the workers)."""
     pos = as_particle_array("positions", positions, 2, lazy=True)
     n = int(pos.shape[0])
@@ -69,6 +69,7 @@ def _particle_inputs(positions, velocities, radii, particle_density) -> dict:
         "velocities": _per_particle("velocities", velocities, n, 2, allow_scalar=False),
         "radii": _per_particle("radii", radii, n, 1, allow_scalar=True),
         "particle_density": _per_particle("particle_density", particle_density, n, 1, allow_scalar=True),
+        "angular_velocities": _per_particle("angular_velocities", angular_velocities, n, 2, allow_scalar=False),
     }
 
 
@@ -80,7 +81,15 @@ def _track_chunk(shipment, data: dict, start: int, kwargs: dict):
     data = {k: (np.asarray(v) if is_dask_collection(v) else v) for k, v in data.items()}
     try:
         with kernel_guard():
-            ds = track(drag, data["positions"], data["velocities"], data["radii"], data["particle_density"], **kwargs)
+            ds = track(
+                drag,
+                data["positions"],
+                data["velocities"],
+                data["radii"],
+                data["particle_density"],
+                angular_velocities=data["angular_velocities"],
+                **kwargs,
+            )
     except FlowseqError as exc:
         raise global_index(exc, start) from None
     return ds.load()
@@ -248,7 +257,9 @@ def track_dask(
         particle index counted over all particles.
     """
     run = _run_options(track_kwargs)
-    inputs = _particle_inputs(positions, velocities, radii, particle_density)
+    # the initial spin is per particle: cut into chunks with the other arrays
+    spin = track_kwargs.pop("angular_velocities", None)
+    inputs = _particle_inputs(positions, velocities, radii, particle_density, spin)
     if chunk_size is not None and (
         isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1
     ):

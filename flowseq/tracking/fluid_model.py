@@ -157,15 +157,18 @@ class FluidStepper:
     """Steps of :func:`fluid_step` for :func:`flowseq.track`'s loop; every step makes new arrays.
 
     ``spin`` is the particles' angular velocity (``(N, 3)``, starting at
-    rest) with ``torque=True``, else None; a particle stopped by
-    ``on_exit="stop"`` stops spinning too.
+    ``spin0``, by default 0) with ``torque=True``, else None; a particle
+    stopped by ``on_exit="stop"`` stops spinning too.
     """
 
-    def __init__(self, model: FluidModel, stop: bool, exit_time: np.ndarray) -> None:
+    def __init__(self, model: FluidModel, stop: bool, exit_time: np.ndarray, spin0: np.ndarray | None = None) -> None:
         self.model, self.stop, self.exit_time = model, stop, exit_time
         n = len(exit_time)
         self.active = np.ones(n, dtype=bool)
-        self.spin = np.zeros((n, 3)) if model.spins else None
+        if not model.spins:
+            self.spin = None
+        else:
+            self.spin = np.zeros((n, 3)) if spin0 is None else np.array(spin0, dtype=np.float64)
 
     def start(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         """Note the particles outside the region at ``t`` (stopping them with ``stop``); the start velocities."""

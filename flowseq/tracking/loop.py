@@ -17,6 +17,7 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike
 
+from ..errors import ParticleInputError
 from ..particles import as_vectors
 from .fluid_model import FluidModel, FluidStepper, tracked_forces
 from .model import FusedModel, Model, step
@@ -51,6 +52,7 @@ def track(
     flush_every: int = 10,
     units: tuple[str, str] = ("m", "s"),
     on_exit: str = "stop",
+    angular_velocities: ArrayLike | None = None,
 ) -> xr.Dataset:
     """Move one-way coupled particles through a field under drag, gravity and buoyancy.
 
@@ -121,6 +123,11 @@ def track(
         deposition on a floor, escape through an outlet), or it goes on
         under gravity alone (``"continue"``).  Either way the time it first left is
         recorded in ``exit_time``.
+    angular_velocities : (N, 3) array, optional
+        Initial angular velocities [1/time] of particles tracked with their
+        spin (a :class:`~flowseq.FluidForces` of ``torque=True``); by
+        default they start without spin.  Refused for other forces, which do
+        not track the spin.
 
     Returns
     -------
@@ -130,7 +137,7 @@ def track(
         per trajectory, and ``exit_time`` (when it first left the drag
         region; NaN if it never did); CF ``featureType = "trajectory"``.
         With a ``FluidForces`` of ``torque=True`` also the angular velocity
-        ``wx, wy, wz (trajectory, obs)`` (particles start at rest).  With ``output``
+        ``wx, wy, wz (trajectory, obs)``, from ``angular_velocities`` (default 0).  With ``output``
         it is the written file, opened lazily.
 
     Raises
@@ -164,6 +171,7 @@ def track(
     per = (p.radii, p.mass, p.density, g, buoyancy)
     model = Model(base, *per) if fluid is None else FluidModel(fluid, *per)
     check_options(on_exit, callback)
+    spin = _initial_spin(angular_velocities, model, len(p.radii))
     check_time_range(base, t0, t1)
     n_steps = max(0, math.ceil((t1 - t0) / dt_ - 1e-9))
     length_unit, time_unit = units
@@ -191,7 +199,7 @@ def track(
         spin=getattr(model, "spins", False),
     )
     times = (t0, t1, dt_, n_steps)
-    _run(model, rec, p.positions, p.velocities, times, every, on_exit == "stop", callback, progress)
+    _run(model, rec, p.positions, p.velocities, times, every, on_exit == "stop", callback, progress, spin)
     result = rec.finish()
     if plot is not None:
         from .plot import plot_trajectories
@@ -217,13 +225,25 @@ def _describe(obj) -> str:
         return type(obj).__name__
 
 
-def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callback, progress: bool) -> None:
+def _initial_spin(angular_velocities: ArrayLike | None, model: Model, n: int) -> np.ndarray | None:
+    """The checked ``(N, 3)`` initial spin, or None (no spin given: it starts at 0 where it is tracked)."""
+    if angular_velocities is None:
+        return None
+    if not getattr(model, "spins", False):
+        raise ParticleInputError(
+            "angular_velocities: only a FluidForces with torque=True tracks the particles' spin; "
+            "add torque=True to the FluidForces, or leave angular_velocities out"
+        )
+    return as_vectors("angular_velocities", angular_velocities, n)
+
+
+def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callback, progress: bool, spin=None) -> None:
     """Step from ``t0`` to ``t1`` and record; an interruption leaves the file readable and says where."""
     from tqdm.auto import tqdm
 
     t0, t1, dt, n_steps = times
     if isinstance(model, FluidModel):
-        stepper = FluidStepper(model, stop, rec.exit_time)
+        stepper = FluidStepper(model, stop, rec.exit_time, spin)
     elif FusedModel.usable(model.drag):
         stepper = _Fused(model, stop, rec.exit_time, callback is not None)
     else:
