@@ -32,7 +32,6 @@ from .loop import track
 from .outputs import (
     STATE_VARIABLES,
     TrajectoryWriter,
-    VTKSeriesWriter,
     check_trajectory_target,
     open_trajectories,
     part_path,
@@ -40,6 +39,7 @@ from .outputs import (
 )
 from .plot import plot_trajectories
 from .seed import seed_particles
+from .vtp import VTKSeriesWriter
 
 __all__ = [
     "track",

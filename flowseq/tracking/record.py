@@ -34,7 +34,8 @@ import xarray as xr
 
 from .._memory import prefaulted
 from ..kernels import step as _ks
-from .outputs import TrajectoryWriter, VTKSeriesWriter, check_trajectory_target, open_trajectories, trajectory_dataset
+from .outputs import TrajectoryWriter, check_trajectory_target, open_trajectories, trajectory_dataset
+from .vtp import VTKSeriesWriter
 
 __all__ = ["check_outputs", "Recorder"]
 
