@@ -27,6 +27,7 @@ from flowseq.errors import FieldFileError, FlowseqError, SequenceError, WriteErr
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = flowseq.Grid((0, 0, 0), (1, 1, 1), (8, 6, 4))
+COMPILE_NOTICE = "flowseq: compiling flowseq's kernels"
 
 
 def _env() -> dict:
@@ -46,7 +47,8 @@ def _field_file(path: Path, u: np.ndarray | None = None) -> Path:
 
 
 def _one_error_line(stderr: str, *needles: str) -> str:
-    lines = [line for line in stderr.splitlines() if line.strip()]
+    # the compile notice of a cold kernel cache (a run of this file alone, after an edit) is not an error line
+    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith(COMPILE_NOTICE)]
     assert len(lines) == 1, stderr
     assert lines[0].startswith("flowseq: error: "), lines[0]
     for needle in needles:
@@ -285,6 +287,44 @@ def test_missing_values_are_never_data(tmp_path, capsys, suffix, attr):
     np.testing.assert_allclose(lazy, _linear_u(), atol=1e-12)
     line = _cli(capsys, "info", str(path))
     assert "2 missing cell(s)" in line and path.name in line
+
+
+@pytest.mark.parametrize("layout", ["multi-time file", "sequence file"])
+def test_a_sequence_fills_missing_cells_when_asked_and_names_the_frame_otherwise(tmp_path, layout):
+    import pickle
+
+    frames = [_linear_u(), 2 * _linear_u(), 3 * _linear_u()]
+    cell = (3, 2, 1)  # interior: the face-neighbour mean of a linear field is exact there
+    if layout == "multi-time file":
+        path = tmp_path / "seq.nc"
+        flowseq.write_field(flowseq.make_field(GRID, {"U_fluid": np.stack(frames)}, time=[0.0, 0.5, 1.0]), path)
+        with netCDF4.Dataset(path, "a") as nc:
+            nc["U_fluid"].setncattr("missing_value", -999.0)
+            nc["U_fluid"][(1, *cell, 0)] = -999.0
+        where = r"seq\.nc: variable 'U_fluid', frame 1 \(time 0\.5\) has 1 missing cell\(s\)"
+    else:
+        for k, u in enumerate(frames):
+            _field_file(tmp_path / f"u{k}.nc", u)
+        _with_missing(tmp_path / "u1.nc", "missing_value", [(*cell, 0)])
+        path = tmp_path / "run.seq"
+        path.write_text("0 u0.nc\n0.5 u1.nc\n1 u2.nc\n")
+        where = r"run\.seq:2: frame 1 \(time 0\.5, .*u1\.nc\) cannot be read: .*1 missing cell\(s\)"
+    centre = np.array([GRID.centers()[a][cell[a]] for a in range(3)])
+    law, box = flowseq.Stokes(1e-6, 1000.0), flowseq.Block(0, 1, 0, 1, 0, 1)
+    with pytest.raises(FieldFileError, match=where):
+        flowseq.DragForce(flowseq.open_sequence(path), law, region=box).fluid_velocity([centre], time=0.5)
+    filled = flowseq.open_sequence(path, missing="fill")
+    expected = 2 * np.array([centre[0] + 2 * centre[1], -centre[2], 0.5])
+    np.testing.assert_allclose(
+        flowseq.DragForce(filled, law, region=box).fluid_velocity([centre], time=0.5)[0], expected, atol=1e-12
+    )
+    # the policy travels with the sequence (pickled as its opener and options)
+    again = pickle.loads(pickle.dumps(filled))
+    np.testing.assert_allclose(
+        flowseq.DragForce(again, law, region=box).fluid_velocity([centre], time=0.5)[0], expected, atol=1e-12
+    )
+    with pytest.raises(FlowseqError, match=r"missing='maybe' is not a valid choice"):
+        flowseq.open_sequence(path, missing="maybe")
 
 
 def test_missing_value_in_a_sequence_frame_names_it(tmp_path):

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, SequenceError, check_option
 from ..grid import Grid
+from ..io._missing import MissingPolicy
 from ..time_interp import Extrapolation, TimeInterpolation
 from .cfd_stores import ScatteredStore
 from .core import Blend, FlowSequence
@@ -50,6 +51,7 @@ def open_sequence(
     times: tuple[float, float] | None = None,
     mapping: Mapping = "linear",
     outside: Outside = "nearest",
+    missing: MissingPolicy = "error",
 ) -> FlowSequence:
     """Open a transient sequence lazily (SPEC §4).
 
@@ -105,6 +107,12 @@ def open_sequence(
     outside : {"nearest", "error"}
         ``mapping="linear"``: grid cells outside the points' convex hull take
         the nearest value (with a warning), or raise.
+    missing : {"error", "fill"}
+        NetCDF/HDF5 frames (and density files): cells marked missing
+        (``_FillValue``, ``missing_value``, a valid range) make loading the
+        frame an error naming it (default), or are filled from their face
+        neighbours, as :func:`flowseq.read_field` does.  Other formats mark
+        no cell missing.
 
     Returns
     -------
@@ -120,6 +128,7 @@ def open_sequence(
 
     check_option("extrapolation", extrapolation, Extrapolation)
     check_option("time_interpolation", time_interpolation, TimeInterpolation)
+    check_option("missing", missing, MissingPolicy)
     p = Path(path)
     if not p.exists():
         raise SequenceError(f"{p}: no such sequence file")
@@ -140,7 +149,7 @@ def open_sequence(
     elif kind in ("netcdf", "hdf5"):
         if region is not None or binsize is not None:
             raise FlowseqError(f"{p} carries its own grid; region= and binsize= are for text frames")
-        store = MultiTimeStore(p, window=window, halo=halo, grid=grid)
+        store = MultiTimeStore(p, window=window, halo=halo, grid=grid, missing=missing)
     else:
         index = read_sequence_file(p)
         store = ListStore(
@@ -152,6 +161,7 @@ def open_sequence(
             regular_mesh=regular_mesh,
             window=window,
             halo=halo,
+            missing=missing,
         )
         if check_headers:
             store.check_headers()
@@ -178,6 +188,7 @@ def open_sequence(
         "times": times,
         "mapping": mapping,
         "outside": outside,
+        "missing": missing,
     }
     try:
         seq = FlowSequence(

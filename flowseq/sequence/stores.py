@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike
 from ..errors import FieldError, FlowseqError, SequenceError
 from ..field import DENSITY
 from ..grid import Grid
+from ..io._missing import MissingPolicy
 
 if TYPE_CHECKING:
     from ..regions import Region
@@ -167,12 +168,17 @@ class MultiTimeStore(Store):
     """Frames of one NetCDF/HDF5 file with a ``time`` dimension."""
 
     def __init__(
-        self, path: Path, window: ArrayLike | Region | None = None, halo: int = 1, grid: Grid | None = None
+        self,
+        path: Path,
+        window: ArrayLike | Region | None = None,
+        halo: int = 1,
+        grid: Grid | None = None,
+        missing: MissingPolicy = "error",
     ) -> None:
         from ..io.reader import open_frames
 
         self.source = str(path)
-        self._src = open_frames(path, window=window, halo=halo)
+        self._src = open_frames(path, window=window, halo=halo, missing=missing)
         try:
             self._read_header(path, window, grid)
         except BaseException:
@@ -217,6 +223,9 @@ class ListStore(Store):
         (see :func:`flowseq.read_field`).
     window, halo :
         Read only the cells covering this box plus ``halo`` cells.
+    missing : {"error", "fill"}
+        NetCDF/HDF5 frame and density files: what their missing cells do
+        (see :func:`flowseq.read_field`).
     """
 
     def __init__(
@@ -230,6 +239,7 @@ class ListStore(Store):
         regular_mesh: bool = True,
         window: ArrayLike | Region | None = None,
         halo: int = 1,
+        missing: MissingPolicy = "error",
     ) -> None:
         from ..io import resolve_grid
         from ..seqfile import check_density_column
@@ -244,6 +254,7 @@ class ListStore(Store):
         self._regular_mesh = bool(regular_mesh)
         self._window = window
         self._halo = halo
+        self._missing = missing
         self._text_grid = resolve_grid(grid, region, binsize)
         self._grid: Grid | None = None
         self._grid_lock = threading.Lock()
@@ -276,7 +287,7 @@ class ListStore(Store):
         """The open NetCDF/HDF5 frame file ``path`` of entry ``i``, refused if it holds several times."""
         from ..io.reader import open_frames
 
-        src = open_frames(path, window=self._window, halo=self._halo)
+        src = open_frames(path, window=self._window, halo=self._halo, missing=self._missing)
         try:
             if src.times is not None and len(src.times) != 1:
                 raise SequenceError(
@@ -353,7 +364,7 @@ class ListStore(Store):
             g = src.grid
             arrays = dict(src.read_frame(0))
         if e.rho_path is not None and _is_binary(e.rho_path):
-            with open_frames(e.rho_path, window=self._window, halo=self._halo) as rsrc:
+            with open_frames(e.rho_path, window=self._window, halo=self._halo, missing=self._missing) as rsrc:
                 if not rsrc.grid.isclose(g):
                     raise SequenceError(
                         f"{self.index.where(i)}: density file {e.rho_path} is on the grid {rsrc.grid}, "
@@ -365,7 +376,12 @@ class ListStore(Store):
             arrays[DENSITY] = rho[DENSITY]
         elif e.rho_path is not None:
             ds = read_field(
-                e.u_path, rho_file=e.rho_path, interpolate=self._interpolate, window=self._window, halo=self._halo
+                e.u_path,
+                rho_file=e.rho_path,
+                interpolate=self._interpolate,
+                window=self._window,
+                halo=self._halo,
+                missing=self._missing,
             )
             g = Grid.from_dataset(ds)
             arrays = {n: ds[n].values for n in dataset_variables(ds)}
@@ -385,6 +401,7 @@ class ListStore(Store):
             regular_mesh=self._regular_mesh,
             window=self._window,
             halo=self._halo,
+            missing=self._missing,
         )
         g = Grid.from_dataset(ds)
         return g, _contiguous({n: ds[n].values for n in dataset_variables(ds)})
