@@ -168,6 +168,9 @@ class FrameCache:
                 with self._lock:
                     del self._inflight[i]
                 fut.set_exception(exc)
+                # this frame must not hold the future: future -> exception -> traceback -> this frame
+                # would be a cycle, keeping the frame source (and its open file) until a collection
+                fut = None
                 raise
             with self._lock:
                 del self._inflight[i]
@@ -210,7 +213,10 @@ class FrameCache:
             with self._lock:
                 self._inflight.pop(i, None)
                 self._bg_running = False
-            fut.set_exception(exc)
+            # without this thread's traceback: its frames hold the frame source, whose open file
+            # would outlive the sequence for as long as the exception does (a waiting caller
+            # re-raises it with its own traceback; the message says which frame and file)
+            fut.set_exception(exc.with_traceback(None))
             return
         with self._lock:
             self._inflight.pop(i, None)

@@ -327,6 +327,78 @@ def test_a_sequence_fills_missing_cells_when_asked_and_names_the_frame_otherwise
         flowseq.open_sequence(path, missing="maybe")
 
 
+def _seq_with_a_bad_frame(tmp_path) -> Path:
+    """A NetCDF-4 sequence (a string coordinate, as flowseq writes) whose frame 1 has a missing cell."""
+    path = tmp_path / "seq.nc"
+    frames = np.stack([_linear_u(), 2 * _linear_u(), 3 * _linear_u()])
+    flowseq.write_field(flowseq.make_field(GRID, {"U_fluid": frames}, time=[0.0, 0.5, 1.0]), path)
+    with netCDF4.Dataset(path, "a") as nc:
+        nc["U_fluid"].setncattr("missing_value", -999.0)
+        nc["U_fluid"][1, 3, 2, 1, 0] = -999.0
+    return path
+
+
+@pytest.mark.parametrize("where", ["foreground", "background"])
+def test_a_sequence_whose_frame_failed_closes_its_file_when_let_go(tmp_path, where):
+    import gc
+    import weakref
+
+    path = _seq_with_a_bad_frame(tmp_path)
+    law, box = flowseq.Stokes(1e-6, 1000.0), flowseq.Block(0, 1, 0, 1, 0, 1)
+    gc.disable()  # by reference counting alone, as soon as the last user lets go: no cycle keeps it
+    try:
+        seq = flowseq.open_sequence(path)
+        src = seq._store._src
+        handle, source = src._handle, weakref.ref(src)
+        drag = flowseq.DragForce(seq, law, region=box)
+        if where == "foreground":
+            with pytest.raises(FieldFileError, match=r"frame 1 \(time 0\.5\) has 1 missing cell"):
+                drag.fluid_velocity([[0.4, 0.4, 0.4]], time=0.5)
+        else:  # at t = 0 frame 1 is prefetched, and fails in the prefetch thread
+            drag.fluid_velocity([[0.4, 0.4, 0.4]], time=0.0)
+            seq._cache.wait()
+        del seq, src, drag
+        assert source() is None
+        assert not handle.isopen()
+    finally:
+        gc.enable()
+
+
+def test_a_file_reopened_after_its_sequence_failed_reads_again(tmp_path):
+    # netCDF-C crashed (SIGSEGV in HDF5, reading the string coordinate's fill value) opening a file again
+    # while the handles of failed sequences piled up, held by tracebacks: in a subprocess, 100 times
+    path = _seq_with_a_bad_frame(tmp_path)
+    code = f"""
+import flowseq
+law, box = flowseq.Stokes(1e-6, 1000.0), flowseq.Block(0, 1, 0, 1, 0, 1)
+for k in range(100):
+    try:
+        flowseq.DragForce(flowseq.open_sequence({str(path)!r}), law, region=box).fluid_velocity([[0.4, 0.4, 0.4]], time=0.5)
+    except flowseq.FlowseqError:
+        pass
+    seq = flowseq.open_sequence({str(path)!r}, missing="fill")
+    flowseq.DragForce(seq, law, region=box).fluid_velocity([[0.4, 0.4, 0.4]], time=0.0)
+print("read", k + 1)
+"""
+    done = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and done.stdout.strip() == "read 100", done.stderr[-2000:]
+
+
+def test_a_source_collected_inside_its_own_lock_is_closed_at_the_next_safe_point(tmp_path):
+    from flowseq.io import reader
+    from flowseq.io.reader import open_frames
+
+    path = _field_file(tmp_path / "u.nc")
+    src = open_frames(path)
+    handle, lock = src._handle, src.lock
+    with lock:  # as if the collector ran in the middle of a library call of this thread
+        del src
+        assert handle.isopen() and len(reader._ORPHANS) == 1  # not closed from the finalizer
+    with open_frames(path) as again:  # the next source closes it before using the library
+        assert not reader._ORPHANS and not handle.isopen()
+        assert again.read_frame(0)["U_fluid"].shape == (8, 6, 4, 3)
+
+
 def test_missing_value_in_a_sequence_frame_names_it(tmp_path):
     ds = flowseq.make_field(GRID, {"U_fluid": np.stack([_linear_u()] * 3)}, time=[0.0, 0.5, 1.0])
     path = tmp_path / "seq.nc"

@@ -114,7 +114,8 @@ class HDF5FrameSource(FrameSource):
         # no chunk cache: every frame is read once, straight into its array
         return h5py.File(self.path, "r", rdcc_nbytes=0)
 
-    def _close_handle(self, handle) -> None:
+    @staticmethod
+    def _close_handle(handle) -> None:
         try:
             handle.close()
         except Exception:

@@ -87,7 +87,8 @@ class NetCDFFrameSource(FrameSource):
                 var.set_var_chunk_cache(size=0)
         return nc
 
-    def _close_handle(self, handle) -> None:
+    @staticmethod
+    def _close_handle(handle) -> None:
         try:
             handle.close()
         except Exception:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -36,6 +36,24 @@ if TYPE_CHECKING:
     from ..regions import Region
 
 __all__ = ["FrameSource", "open_frames"]
+
+#: handles of frame sources garbage-collected while open, to be closed at the next safe point
+#: (:func:`_close_orphans`).  A source's ``__del__`` never calls the library itself: the cyclic
+#: collector runs at any allocation, also in the middle of a netCDF4 or h5py call of the same
+#: thread (holding the re-entrant library lock), where closing another handle of the same file
+#: crashed netCDF-C (a segmentation fault on the next open of a file whose sequence raised).
+_ORPHANS: list[tuple[Callable[[object], None], threading.RLock, object]] = []
+
+
+def _close_orphans() -> None:
+    """Close the handles of collected sources; called by sources before they use the library."""
+    while _ORPHANS:
+        try:
+            close, lock, handle = _ORPHANS.pop()
+        except IndexError:  # another thread took the last one
+            return
+        with lock:
+            close(handle)
 
 
 def open_frames(
@@ -137,6 +155,7 @@ class FrameSource:
         self._handle = None
         self._closed = False
         self.lock = self._make_lock()
+        _close_orphans()
         with self.lock:
             handle = self._open_checked()
             try:
@@ -184,7 +203,8 @@ class FrameSource:
     def _open(self):
         raise NotImplementedError
 
-    def _close_handle(self, handle) -> None:
+    @staticmethod
+    def _close_handle(handle) -> None:
         raise NotImplementedError
 
     def _read_header(self, handle) -> Header:
@@ -426,6 +446,7 @@ class FrameSource:
 
     def close(self) -> None:
         """Close the file (idempotent)."""
+        _close_orphans()
         with self.lock:
             if self._handle is not None:
                 try:
@@ -441,13 +462,23 @@ class FrameSource:
         self.close()
 
     def __del__(self):
-        # a source the user forgot to close: close its handle under the lock, so
-        # that garbage collection never runs library calls beside another thread's read
-        try:
-            if getattr(self, "_handle", None) is not None:
-                self.close()
-        except Exception:  # pragma: no cover - interpreter shutdown
-            pass
+        # a source the user forgot to close: closed now when no library call can be under way,
+        # that is, when this thread does not hold the lock and another does not either;
+        # otherwise at the next safe point (_ORPHANS): a finalizer must neither block nor
+        # call the library in the middle of another call of this thread
+        handle = getattr(self, "_handle", None)
+        if handle is None:
+            return
+        self._handle = None
+        lock = self.lock
+        owned = getattr(lock, "_is_owned", lambda: True)()
+        if not owned and lock.acquire(blocking=False):
+            try:
+                type(self)._close_handle(handle)
+            finally:
+                lock.release()
+        else:
+            _ORPHANS.append((type(self)._close_handle, lock, handle))
 
     def __repr__(self) -> str:
         t = "steady" if self.times is None else f"{len(self)} frames, t = {self.times[0]:.6g}..{self.times[-1]:.6g}"

@@ -16,8 +16,10 @@ to have the same times, period, variables and grid.
 
 from __future__ import annotations
 
+import functools
 import threading
 import warnings
+import weakref
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Literal
 
@@ -69,6 +71,13 @@ CHECK_PERIODIC_RTOL = 1e-6
 OpenedWith = tuple[Callable[..., "FlowSequence"], tuple, dict]
 
 _F32_EPS = float(np.finfo(np.float32).eps)
+
+
+def _load_checked(store: Store, axis: TimeAxis, i: int) -> dict[str, np.ndarray]:
+    """Frame ``i`` of ``store``, its values checked (finite, density >= 0)."""
+    arrays = store.load(i)
+    check_values(arrays, f"{store.source}: frame {i} (t={axis.times[i]:g})", error=SequenceError)
+    return arrays
 
 
 class FlowSequence:
@@ -147,7 +156,12 @@ class FlowSequence:
                 f"cache_frames={cache_frames!r} cannot hold the {need} frames a {time_interpolation} blend needs; "
                 f"use a whole number >= {need} (default {need + 1}: one more for the prefetch)"
             )
-        self._cache = FrameCache(self._load, int(cache_frames), prefetch=prefetch)
+        # the loader holds the store and the times, not the sequence: a sequence in no reference
+        # cycle is freed (and its file closed) as soon as its last user lets go, not at some later
+        # collection (an HDF5 file opened again and again meanwhile crashed HDF5)
+        self._cache = FrameCache(
+            functools.partial(_load_checked, store, self._axis), int(cache_frames), prefetch=prefetch
+        )
         self._last_time: float | None = None
         self._memo_lock = threading.Lock()
         self._rho_memo: tuple | None = None
@@ -188,11 +202,6 @@ class FlowSequence:
 
     def __repr__(self) -> str:
         return f"<FlowSequence {self.source}: {self._axis.describe()}, {self.time_interpolation}>"
-
-    def _load(self, i: int) -> dict[str, np.ndarray]:
-        arrays = self._store.load(i)
-        check_values(arrays, f"{self.source}: frame {i} (t={self.times[i]:g})", error=SequenceError)
-        return arrays
 
     # -- frames ----------------------------------------------------------------
     def _check_index(self, i) -> int:
@@ -415,7 +424,16 @@ class FlowSequence:
         return self._dataset
 
     def _build_dataset(self) -> xr.Dataset:
-        ds = lazy_dataset(self._cache.get, self.grid, self.times, self._store.variables, self._store.attrs, self.close)
+        close = weakref.WeakMethod(self.close)  # the dataset closes the sequence, but does not keep it alive
+
+        def close_sequence() -> None:
+            seq_close = close()
+            if seq_close is not None:
+                seq_close()
+
+        ds = lazy_dataset(
+            self._cache.get, self.grid, self.times, self._store.variables, self._store.attrs, close_sequence
+        )
         for key, val in self._period_attrs().items():
             ds.attrs[key] = val
         ds.attrs["source"] = self.source
