@@ -157,7 +157,10 @@ class FrameCache:
                 busy.exception()
                 continue
             if not owner:
-                frame = fut.result()
+                try:
+                    frame = fut.result()
+                finally:
+                    fut = None  # a raised exception's traceback holds this frame: no cycle through it
                 with self._lock:
                     if i in self._frames:
                         self._frames.move_to_end(i)
@@ -203,20 +206,22 @@ class FrameCache:
             self._note()
             if self._executor is None:
                 self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flowseq-prefetch")
-            self._executor.submit(self._background, i, fut)
+            # the future is not an argument: the work item would hold it, and it the exception
+            # whose traceback (through f_back) holds the work item, a cycle keeping the open file
+            self._executor.submit(self._background, i)
         return True
 
-    def _background(self, i: int, fut: Future) -> None:
+    def _background(self, i: int) -> None:
+        with self._lock:
+            fut = self._inflight[i]
         try:
             frame = self._load(i)
         except BaseException as exc:  # a waiting caller gets it; a later request loads again
             with self._lock:
                 self._inflight.pop(i, None)
                 self._bg_running = False
-            # without this thread's traceback: its frames hold the frame source, whose open file
-            # would outlive the sequence for as long as the exception does (a waiting caller
-            # re-raises it with its own traceback; the message says which frame and file)
-            fut.set_exception(exc.with_traceback(None))
+            fut.set_exception(exc)
+            fut = None  # nor may this frame, which the exception's traceback holds
             return
         with self._lock:
             self._inflight.pop(i, None)

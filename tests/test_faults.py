@@ -364,6 +364,18 @@ def test_a_sequence_whose_frame_failed_closes_its_file_when_let_go(tmp_path, whe
         gc.enable()
 
 
+def test_the_lazy_dataset_of_a_sequence_closes_its_file_when_closed(tmp_path):
+    path = _seq_with_a_bad_frame(tmp_path)
+    seq = flowseq.open_sequence(path)
+    handle = seq._store._src._handle
+    ds = seq.dataset
+    del seq  # as xr.open_dataset(index, engine="flowseq") leaves it: only the dataset
+    np.testing.assert_allclose(ds["U_fluid"].isel(time=0).values, _linear_u(), atol=1e-12)
+    assert handle.isopen()
+    ds.close()
+    assert not handle.isopen()
+
+
 def test_a_file_reopened_after_its_sequence_failed_reads_again(tmp_path):
     # netCDF-C crashed (SIGSEGV in HDF5, reading the string coordinate's fill value) opening a file again
     # while the handles of failed sequences piled up, held by tracebacks: in a subprocess, 100 times

@@ -186,7 +186,7 @@ def read_field(
                 regular_mesh=regular_mesh,
             )
             if file_kind(rho_file) not in BINARY_KINDS
-            else read_field(rho_file)
+            else read_field(rho_file, missing=missing)
         )
         if DENSITY not in rho:
             raise FieldFileError(f"density file has no {DENSITY!r} column (header 'x y z {DENSITY}')", rho_file)

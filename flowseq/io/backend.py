@@ -158,6 +158,8 @@ class FlowseqBackendEntrypoint(BackendEntrypoint):
                 keywords["regular_mesh"] = False
             if window is not None:
                 keywords["halo"] = halo
+            if missing != "error":
+                keywords["missing"] = missing
             ds = _open_sequence_dataset(path, **keywords)
         elif kind in BINARY_KINDS and rho_file is None and columns is None:
             expected = (

@@ -13,6 +13,7 @@ Every block read is checked by :func:`flowseq.source.check_values`.
 
 from __future__ import annotations
 
+import atexit
 import os
 import threading
 from collections.abc import Callable, Iterable
@@ -46,7 +47,7 @@ _ORPHANS: list[tuple[Callable[[object], None], threading.RLock, object]] = []
 
 
 def _close_orphans() -> None:
-    """Close the handles of collected sources; called by sources before they use the library."""
+    """Close the handles of collected sources; called by sources when they open, read and close, and at exit."""
     while _ORPHANS:
         try:
             close, lock, handle = _ORPHANS.pop()
@@ -54,6 +55,9 @@ def _close_orphans() -> None:
             return
         with lock:
             close(handle)
+
+
+atexit.register(_close_orphans)
 
 
 def open_frames(
@@ -382,6 +386,7 @@ class FrameSource:
         with self.lock:
             for name in names:
                 out[name] = self._read_block(name, None if self.times is None else k, self.slices)
+        _close_orphans()  # a source collected during this read waits for no later open
         return out
 
     def read_all(self, names: Iterable[str] | str | None = None) -> dict[str, np.ndarray]:
@@ -466,19 +471,22 @@ class FrameSource:
         # that is, when this thread does not hold the lock and another does not either;
         # otherwise at the next safe point (_ORPHANS): a finalizer must neither block nor
         # call the library in the middle of another call of this thread
-        handle = getattr(self, "_handle", None)
-        if handle is None:
-            return
-        self._handle = None
-        lock = self.lock
-        owned = getattr(lock, "_is_owned", lambda: True)()
-        if not owned and lock.acquire(blocking=False):
-            try:
-                type(self)._close_handle(handle)
-            finally:
-                lock.release()
-        else:
-            _ORPHANS.append((type(self)._close_handle, lock, handle))
+        try:
+            handle = getattr(self, "_handle", None)
+            if handle is None:
+                return
+            self._handle = None
+            lock = self.lock
+            owned = getattr(lock, "_is_owned", lambda: True)()  # (the C RLock's, which Condition uses)
+            if not owned and lock.acquire(blocking=False):
+                try:
+                    type(self)._close_handle(handle)
+                finally:
+                    lock.release()
+            else:
+                _ORPHANS.append((type(self)._close_handle, lock, handle))
+        except Exception:  # pragma: no cover - interpreter shutdown: the module may be half gone
+            pass
 
     def __repr__(self) -> str:
         t = "steady" if self.times is None else f"{len(self)} frames, t = {self.times[0]:.6g}..{self.times[-1]:.6g}"

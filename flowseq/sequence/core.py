@@ -19,7 +19,6 @@ from __future__ import annotations
 import functools
 import threading
 import warnings
-import weakref
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Literal
 
@@ -424,12 +423,11 @@ class FlowSequence:
         return self._dataset
 
     def _build_dataset(self) -> xr.Dataset:
-        close = weakref.WeakMethod(self.close)  # the dataset closes the sequence, but does not keep it alive
+        cache, store = self._cache, self._store  # the dataset closes what the sequence would, without holding it
 
         def close_sequence() -> None:
-            seq_close = close()
-            if seq_close is not None:
-                seq_close()
+            cache.close()
+            store.close()
 
         ds = lazy_dataset(
             self._cache.get, self.grid, self.times, self._store.variables, self._store.attrs, close_sequence
