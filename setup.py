@@ -25,10 +25,10 @@ HERE = Path(__file__).resolve().parent
 class BuildWithKernels(build_py):
     def run(self) -> None:
         super().run()
+        # a cache left in build/lib by an earlier build: never shipped again, whatever this build does
+        shutil.rmtree(Path(self.build_lib) / "flowseq" / "_jitcache", ignore_errors=True)
         if getattr(self, "editable_mode", False) or os.environ.get("FLOWSEQ_NO_PRECOMPILE", "") not in ("", "0"):
             return
-        # a cache left in build/lib by an earlier build belongs to other sources
-        shutil.rmtree(Path(self.build_lib) / "flowseq" / "_jitcache", ignore_errors=True)
         env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
         env["PYTHONDONTWRITEBYTECODE"] = "1"  # the wheel carries the kernels, not this Python's bytecode
         env["PYTHONPATH"] = os.pathsep.join([str(Path(self.build_lib).resolve()), env.get("PYTHONPATH", "")])
