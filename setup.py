@@ -25,8 +25,9 @@ HERE = Path(__file__).resolve().parent
 class BuildWithKernels(build_py):
     def run(self) -> None:
         super().run()
+        cache = Path(self.build_lib) / "flowseq" / "_jitcache"
         # a cache left in build/lib by an earlier build: never shipped again, whatever this build does
-        shutil.rmtree(Path(self.build_lib) / "flowseq" / "_jitcache", ignore_errors=True)
+        shutil.rmtree(cache, ignore_errors=True)
         if getattr(self, "editable_mode", False) or os.environ.get("FLOWSEQ_NO_PRECOMPILE", "") not in ("", "0"):
             return
         env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
@@ -41,7 +42,7 @@ class BuildWithKernels(build_py):
         except (OSError, subprocess.SubprocessError) as exc:
             failed = str(exc)
         if failed is not None:  # ship no half-made cache
-            shutil.rmtree(Path(self.build_lib) / "flowseq" / "_jitcache", ignore_errors=True)
+            shutil.rmtree(cache, ignore_errors=True)
             self.warn(f"flowseq: kernels not precompiled ({failed}); they compile on first use")
         else:
             self.announce(done.stdout.strip(), level=2)

@@ -79,6 +79,12 @@ def _load_checked(store: Store, axis: TimeAxis, i: int) -> dict[str, np.ndarray]
     return arrays
 
 
+def _close_parts(cache: FrameCache, store: Store) -> None:
+    """Stop the prefetch thread, drop the cached frames, close the store's files."""
+    cache.close()
+    store.close()
+
+
 class FlowSequence:
     """A transient flow: frames at increasing times, blended in time on demand.
 
@@ -423,15 +429,8 @@ class FlowSequence:
         return self._dataset
 
     def _build_dataset(self) -> xr.Dataset:
-        cache, store = self._cache, self._store  # the dataset closes what the sequence would, without holding it
-
-        def close_sequence() -> None:
-            cache.close()
-            store.close()
-
-        ds = lazy_dataset(
-            self._cache.get, self.grid, self.times, self._store.variables, self._store.attrs, close_sequence
-        )
+        close = functools.partial(_close_parts, self._cache, self._store)  # what close() closes, not the sequence
+        ds = lazy_dataset(self._cache.get, self.grid, self.times, self._store.variables, self._store.attrs, close)
         for key, val in self._period_attrs().items():
             ds.attrs[key] = val
         ds.attrs["source"] = self.source
@@ -529,8 +528,7 @@ class FlowSequence:
     # -- life cycle ----------------------------------------------------------------
     def close(self) -> None:
         """Stop the prefetch thread, drop the cached frames, close open files."""
-        self._cache.close()
-        self._store.close()
+        _close_parts(self._cache, self._store)
 
     def __enter__(self) -> FlowSequence:
         return self

@@ -165,10 +165,8 @@ class FluidStepper:
         self.model, self.stop, self.exit_time = model, stop, exit_time
         n = len(exit_time)
         self.active = np.ones(n, dtype=bool)
-        if not model.spins:
-            self.spin = None
-        else:
-            self.spin = np.zeros((n, 3)) if spin0 is None else np.array(spin0, dtype=np.float64)
+        # (the steps replace the spin array, never write into it: spin0 is not copied)
+        self.spin = None if not model.spins else (np.zeros((n, 3)) if spin0 is None else spin0)
 
     def start(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         """Note the particles outside the region at ``t`` (stopping them with ``stop``); the start velocities."""
