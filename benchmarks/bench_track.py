@@ -10,7 +10,9 @@ in-memory sequence of 8 frames), for 1e4, 1e5 and 1e6 particles, prints
   drag alone, the baseline of the unfused tracker);
 - ``us/p-step``: microseconds per particle-step of ``track``;
 - ``rec mem / none`` and ``rec nc / none``: recording every step (in memory;
-  to a NetCDF file) over recording none;
+  to a new NetCDF file: the one of the run before is removed untimed, as
+  freeing a large file's blocks is the file system's work) over recording
+  none;
 - ``bytes/track``: writing the bytes the file records (48 per particle and
   step) with plain ``ndarray.tofile``, alone, over the run without
   recording: what the machine charges for the bytes themselves, the floor
@@ -104,10 +106,13 @@ def particles(n: int, seed: int = 1):
     return pos, rad
 
 
-def _best(fns: dict, repeat: int = 3) -> dict:
+def _best(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
+    """The best time of each of ``fns``; ``before[k]()`` runs, untimed, before each call of ``fns[k]``."""
     best = {k: np.inf for k in fns}
     for _ in range(repeat):  # interleaved: a shared machine slows all of them alike
         for k, fn in fns.items():
+            if before and k in before:
+                before[k]()
             t0 = time.perf_counter()
             fn()
             best[k] = min(best[k], time.perf_counter() - t0)
@@ -181,8 +186,13 @@ def measure(name: str, drag: DragForce, n: int, steps: int, folder: Path) -> dic
             drag.compute(pos, vel, rad, time=k * DT, out=out)
             drag.compute(pos, vel, rad, time=(k + 0.5) * DT, out=out)
 
+    target = folder / f"{name}_{n}.nc"
+
     def to_file():
-        track(drag, pos, vel, rad, 2500.0, output=folder / f"{name}_{n}.nc", force=True, **kw).close()
+        track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
+
+    def remove_file():  # the file of the run before: freeing its blocks is the file system's work, not recording
+        target.unlink(missing_ok=True)
 
     record = np.random.default_rng(0).standard_normal((6, n))  # one record's bytes, as the file holds them
 
@@ -200,7 +210,7 @@ def measure(name: str, drag: DragForce, n: int, steps: int, folder: Path) -> dic
         "rec_nc": to_file,
     }
     fns["track"]()  # warm up (frames, caches)
-    return _best(fns)
+    return _best(fns, before={"rec_nc": remove_file})
 
 
 @numba.njit(parallel=True, cache=True)

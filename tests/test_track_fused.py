@@ -23,6 +23,7 @@ from flowseq.errors import MeshCheckError
 from flowseq.kernels.laws import ln_slope_array
 from flowseq.status import EXITED, STOPPED, StatusCode
 from flowseq.tracking import sample_drag, seed_particles
+from flowseq.tracking.classic import RecordFile
 from flowseq.tracking.model import FusedModel
 
 NU = 1e-6
@@ -210,18 +211,17 @@ def test_states_handed_to_a_callback_stay_as_they_were():
 
 
 def test_a_writer_error_stops_the_run(tmp_path, monkeypatch):
-    from flowseq.tracking.outputs import TrajectoryWriter
 
     calls = []
-    append = TrajectoryWriter.append
+    write = RecordFile.write
 
     def failing(self, *args, **kwargs):
         calls.append(1)
         if len(calls) == 3:
             raise OSError("disk full")
-        return append(self, *args, **kwargs)
+        return write(self, *args, **kwargs)
 
-    monkeypatch.setattr(TrajectoryWriter, "append", failing)
+    monkeypatch.setattr(RecordFile, "write", failing)
     drag = DragForce(_vortex(), flowseq.SchillerNaumann(NU, RHO_F), region=INNER)
     x0, rad = _particles(20)
     with pytest.raises(OSError, match="disk full"):

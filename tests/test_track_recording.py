@@ -18,6 +18,7 @@ import xarray as xr
 import flowseq
 from flowseq import Block, DragForce, Grid, make_field, track
 from flowseq.kernels import integrate
+from flowseq.tracking.classic import RecordFile
 from flowseq.tracking.loop import _n_records, _recorded
 from flowseq.tracking.outputs import TrajectoryWriter, open_trajectories, part_path, trajectory_dataset
 
@@ -130,7 +131,7 @@ def test_a_failing_first_block_stops_the_run_without_waiting_for_blocks(tmp_path
     def failing(self, *args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(TrajectoryWriter, "append", failing)
+    monkeypatch.setattr(RecordFile, "write", failing)
     x0, rad = _particles(8)
     with pytest.raises(OSError, match="disk full"):
         track(_drag(), x0, None, rad, 2500.0, t_end=1.0, dt=0.01, output=tmp_path / "t.nc", flush_every=1)

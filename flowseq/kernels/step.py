@@ -36,8 +36,10 @@ takes the arrays one by one, see :mod:`flowseq.kernels.drag`):
 ``counts``
     int64 ``(nblocks, N_CODES)``: how many particles of each block got each code.
 
-:func:`store` copies a state into the tracker's recording layout (one
-``(obs, trajectory)`` array per component, the trajectory file's).
+:func:`store` copies a state into the tracker's recording layout in memory
+(one ``(obs, trajectory)`` array per component); :func:`store_be` copies
+three components into the trajectory file's own bytes (big-endian rows,
+:mod:`flowseq.tracking.classic`).
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ from .integrate import advance_one, rate_one
 from .laws import drag_factor, ln_slope
 from .regions import inside
 
-__all__ = ["T_N", "tracker_params", "set_stage", "stage", "first_exits", "store"]
+__all__ = ["T_N", "tracker_params", "set_stage", "stage", "first_exits", "store", "store_be"]
 
 # tracker parameter layout
 _T_G = 0  # gravity, 3 slots
@@ -248,3 +250,39 @@ def store(x, v, states, j):
         states[3, j, i] = v[i, 0]
         states[4, j, i] = v[i, 1]
         states[5, j, i] = v[i, 2]
+
+
+_U = np.uint64
+_LOW = _U(0xFFFFFFFF)
+
+
+@njit(**JIT)
+def _swap64(b):
+    """The uint64 ``b`` with its eight bytes reversed."""
+    b = ((b & _U(0x00FF00FF00FF00FF)) << _U(8)) | ((b >> _U(8)) & _U(0x00FF00FF00FF00FF))
+    b = ((b & _U(0x0000FFFF0000FFFF)) << _U(16)) | ((b >> _U(16)) & _U(0x0000FFFF0000FFFF))
+    return (b << _U(32)) | (b >> _U(32))
+
+
+def _store_be(bits, words, first, stride):
+    """Columns ``c`` of ``bits`` (float64 values as uint64, ``(N, 3)``) as big-endian float64 into ``words``.
+
+    Value ``i`` of column ``c`` becomes the two uint32 words from
+    ``first + c * stride + 2 * i`` on, which hold the bytes of a big-endian
+    float64 on a little-endian machine (the only kind this kernel is for;
+    the words need only 4-byte alignment).  Parallel over blocks of
+    particles (:func:`~flowseq.kernels._jit.run`): unlike :func:`store`, it
+    runs between the step's parallel passes, in the threads they keep
+    ready, and takes half the time of the serial twin at 10⁶ particles.
+    """
+    n = bits.shape[0]
+    for b in prange((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
+        for i in range(b * BLOCK_SIZE, min(n, (b + 1) * BLOCK_SIZE)):
+            p = first + 2 * i
+            for c in range(3):
+                s = _swap64(bits[i, c])
+                words[p + c * stride] = s & _LOW
+                words[p + c * stride + 1] = s >> _U(32)
+
+
+store_be = twins(_store_be)

@@ -25,6 +25,11 @@ other processes while it grows and after a hard kill.  The classic format
 puts the record dimension first: on disk the variables are ``(obs,
 trajectory)``; :func:`open_trajectories` transposes them to ``(trajectory,
 obs)``.
+
+netCDF-C writes the header; the data (the fixed variables, then the
+records) is written in place by :mod:`flowseq.tracking.classic`, in the
+layout of the classic format, with the record count rewritten after the
+records it counts (see that module for why, and what it measured).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from numpy.typing import ArrayLike
 from ..errors import OutputExistsError, WriteError
 from ..io._atomic import check_writable, close_netcdf, os_reason, release_after_failure, write_error
 from ..io.netcdf_ import NETCDF_LOCK
+from .classic import RecordBlock, RecordFile, cut_records, reserve_header
 from .vtp import VTKSeriesWriter  # noqa: F401  (re-exported: its home before tracking/vtp.py)
 
 __all__ = [
@@ -159,10 +165,11 @@ class TrajectoryWriter:
     flush_every : int
         Observations buffered in memory between writes + syncs to disk (fewer
         when they would take more than 64 MiB).  :meth:`append` also takes
-        blocks of observations (:func:`flowseq.track` hands over blocks that
-        divide ``flush_every``): a block is written at once, in one piece per
-        variable, and the file synced when ``flush_every`` observations are
-        written since the last sync.
+        blocks of observations, and :meth:`append_records` blocks already in
+        the file's layout (:func:`flowseq.track` hands over blocks that
+        divide ``flush_every``): a block is written at once, and the file
+        synced when ``flush_every`` observations are written since the last
+        sync.
     length_unit, time_unit : str
         ``units`` attributes (flowseq is unit-agnostic; SI by default).
     attrs : mapping, optional
@@ -199,6 +206,8 @@ class TrajectoryWriter:
         self.part = part_path(self.path)
         self.n = int(n)
         self.spin = bool(spin)
+        #: the per-observation variables, in file order
+        self.variables = STATE_VARIABLES + (SPIN_VARIABLES if self.spin else ())
         # buffered observations hold 6 (9 with spin) float64 per particle: keep the buffer under _BUFFER_BYTES
         per = 72 if self.spin else 48
         self.flush_every = max(1, min(int(flush_every), _BUFFER_BYTES // max(1, per * self.n)))
@@ -215,36 +224,53 @@ class TrajectoryWriter:
             self._create(netCDF4, ids, radii, density, length_unit, time_unit, attrs)
 
     def _create(self, netCDF4, ids, radii, density, length_unit, time_unit, attrs) -> None:
+        """netCDF-C writes the header (no data: ``set_fill_off``); the fixed variables are written after it."""
+        n = (self.n,)
+        fixed = {"trajectory": np.arange(self.n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32)}
+        if radii is not None:
+            fixed["radius"] = np.asarray(radii, dtype=np.float64)
+        if density is not None:
+            fixed["particle_density"] = np.asarray(density, dtype=np.float64)
+        fixed = {name: np.broadcast_to(values, n) for name, values in fixed.items()}  # before any file is made
+        fixed["exit_time"] = np.full(n, np.nan)
+        self._records: RecordFile | None = None
         nc = netCDF4.Dataset(self.part, "w", format=NETCDF_FORMAT)
-        self._nc = nc
         try:
+            nc.set_fill_off()  # every byte is written below: no fill values written first
             nc.createDimension("trajectory", self.n)
             nc.createDimension("obs", None)
+            vattrs = _variable_attrs(length_unit, time_unit)
+            var = nc.createVariable("time", "f8", ("obs",))  # first: no data yet when the header gets its room
+            reserve_header(nc)
+            var.setncatts(vattrs["time"])
             var = nc.createVariable("trajectory", "i4", ("trajectory",))
             var.setncatts({"cf_role": "trajectory_id", "long_name": "particle index"})
-            var[:] = np.arange(self.n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32)
-            vattrs = _variable_attrs(length_unit, time_unit)
-            var = nc.createVariable("time", "f8", ("obs",))
-            var.setncatts(vattrs["time"])
-            for name in STATE_VARIABLES + (SPIN_VARIABLES if self.spin else ()):
+            for name in self.variables:
                 var = nc.createVariable(name, "f8", ("obs", "trajectory"))
                 var.setncatts(vattrs[name])
             if radii is not None:
                 var = nc.createVariable("radius", "f8", ("trajectory",))
                 var.setncatts({"long_name": "particle radius", "units": length_unit})
-                var[:] = np.broadcast_to(np.asarray(radii, dtype=np.float64), (self.n,))
             if density is not None:
                 var = nc.createVariable("particle_density", "f8", ("trajectory",))
                 var.setncatts(_density_attrs(length_unit))
-                var[:] = np.broadcast_to(np.asarray(density, dtype=np.float64), (self.n,))
             var = nc.createVariable("exit_time", "f8", ("trajectory",), fill_value=np.nan)
             var.setncatts(_EXIT_ATTRS | {"units": time_unit})
             gattrs = _global_attrs(attrs)
             gattrs["flowseq_complete"] = np.int32(0)
             nc.setncatts(gattrs)
-            nc.sync()
+            failed = close_netcdf(nc)
+            if failed is not None:
+                raise failed
+            # netCDF-C wrote the header: the data is written in place (netCDF-C's 8 KiB pieces, each
+            # read back first, took 15 ms more for the fixed variables of 10⁶ particles)
+            self._records = RecordFile(self.part, ("time",) + self.variables, self.n)
+            for name, values in fixed.items():
+                self._records.write_fixed(name, values)
         except BaseException as exc:
             close_netcdf(nc)
+            if self._records is not None:
+                self._records.close()
             self.part.unlink(missing_ok=True)
             if isinstance(exc, (OSError, RuntimeError)):
                 raise write_error(self.part, exc, probe=self.part) from None
@@ -267,22 +293,13 @@ class TrajectoryWriter:
         positions, velocities : arrays
             One observation: ``(n, 3)`` (copied).  A block: ``(3, k, n)``,
             one ``(obs, trajectory)`` array per component as in the file,
-            written (without a copy) before ``append`` returns.
+            written before ``append`` returns.
         exit_time : (n,) array, optional
         spin : array, optional
             The angular velocities, shaped as ``velocities``; needed (and
             only used) when the writer was made with ``spin=True``.
         """
-        if exit_time is not None:
-            # copied into one buffer for the run (a new 8 MB array per observation at 1e6 particles
-            # would be faulted in again and again)
-            exit_time = np.asarray(exit_time, dtype=np.float64)
-            if exit_time.shape != (self.n,):
-                raise ValueError(f"exit_time must have shape ({self.n},), one per particle, got {exit_time.shape}")
-            if self._exit_time is None:
-                self._exit_time = np.empty(self.n)
-            np.copyto(self._exit_time, exit_time)
-            self._exits_pending = True
+        self._set_exits(exit_time)
         if self.spin and spin is None:
             raise ValueError(f"{self.part} records the spin: append needs spin=")
         arrays = (positions, velocities, spin) if self.spin else (positions, velocities)
@@ -300,13 +317,68 @@ class TrajectoryWriter:
                 )
         self._buffer.append((times, *block) if self.spin else (times, *block, None))
         self._buffered += len(times)
-        if self.closed:
-            raise WriteError(f"{self.part} is closed (after a failed write); no more observations can be added")
+        self._check_open()
         if self._buffered + self._n_put - self.n_written >= self.flush_every:
             self.flush()
         elif np.ndim(time) != 0:  # a block: written now, synced with the next flush
-            with NETCDF_LOCK:
-                self._flush_or_fail(sync=False)
+            self._flush_or_fail(sync=False)
+
+    def new_block(self, capacity: int) -> RecordBlock:
+        """An empty block of ``capacity`` observations in the file's own layout, for :meth:`append_records`.
+
+        Fill it with :meth:`RecordBlock.start` (at :attr:`n_put`), then
+        ``put_time(j, "time", t)``, ``put(j, "x", positions)``,
+        ``put(j, "vx", velocities)`` (and ``put(j, "wx", spin)``) for each
+        observation ``j``, and set its ``k``.
+        """
+        self._check_open()
+        return self._records.new_block(capacity)
+
+    @property
+    def n_put(self) -> int:
+        """Observations in the file or buffered for it: the index of the next one."""
+        return self._n_put + self._buffered
+
+    def append_records(self, block: RecordBlock, exit_time: ArrayLike | None = None, *, direct: bool = True) -> None:
+        """Write the ``block.k`` observations of a block made by :meth:`new_block` (and the exit times).
+
+        The block must start at the next observation (:attr:`n_put`); it is
+        written before ``append_records`` returns (the caller may then fill
+        it again), and synced as :meth:`append` would.  ``direct=False``
+        writes it through the page cache, which takes CPU but is faster when
+        nothing else wants the CPU (see :meth:`RecordFile.write`).
+        """
+        self._set_exits(exit_time)
+        self._check_open()
+        if block.j0 != self.n_put:
+            raise ValueError(
+                f"this block starts at observation {block.j0}; the next one of {self.part} is {self.n_put}"
+            )
+        try:
+            self._flush(sync=False)  # observations appended before, if any
+            self._records.write(block, direct=direct)
+        except OSError as exc:
+            raise self._failed(exc) from None
+        self._n_put += block.k
+        if self._n_put - self.n_written >= self.flush_every:
+            self.flush()
+
+    def _set_exits(self, exit_time: ArrayLike | None) -> None:
+        if exit_time is None:
+            return
+        # copied into one buffer for the run (a new 8 MB array per observation at 1e6 particles
+        # would be faulted in again and again)
+        exit_time = np.asarray(exit_time, dtype=np.float64)
+        if exit_time.shape != (self.n,):
+            raise ValueError(f"exit_time must have shape ({self.n},), one per particle, got {exit_time.shape}")
+        if self._exit_time is None:
+            self._exit_time = np.empty(self.n)
+        np.copyto(self._exit_time, exit_time)
+        self._exits_pending = True
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise WriteError(f"{self.part} is closed (after a failed write); no more observations can be added")
 
     def flush(self) -> None:
         """Write the buffered observations and sync the file to disk.
@@ -318,13 +390,12 @@ class TrajectoryWriter:
             closed, cut back to the observations synced before, and left as
             ``<path>.part``; the message names it and says why.
         """
-        with NETCDF_LOCK:
-            self._flush_or_fail()
+        self._flush_or_fail()
 
     def _flush_or_fail(self, sync: bool = True) -> None:
         try:
             self._flush(sync)
-        except (OSError, RuntimeError) as exc:
+        except OSError as exc:
             raise self._failed(exc) from None
 
     def _failed(self, exc: BaseException) -> WriteError:
@@ -332,11 +403,10 @@ class TrajectoryWriter:
         self.closed = True
         self._buffer.clear()
         self._buffered = 0
-        if self._nc is not None:
-            close_netcdf(self._nc, after_failure=True)
-        self._nc = None
+        if self._records is not None:
+            self._records.close()
         release_after_failure(exc)
-        kept = _cut_records(self.part, self.n_written)
+        kept = cut_records(self.part, self.n_written)
         _, reason = os_reason(exc, self.part, self.part)
         where = (
             f"the {self.n_written} complete observation(s) written before are kept in {self.part}"
@@ -346,13 +416,15 @@ class TrajectoryWriter:
         return WriteError(f"writing {self.part} failed: {reason}; {where}", self.part, getattr(exc, "errno", None))
 
     def _flush(self, sync: bool = True) -> None:
-        """Write the buffered observations; with ``sync`` also the exit times, then sync the file."""
+        """Write the buffered observations; with ``sync`` also the exit times, then count them in the header.
+
+        "Synced" is what another process, or the file after a kill, sees:
+        the written bytes are the operating system's (no ``fsync``: a crash
+        of the machine itself may lose the last ones).
+        """
         if self.closed:
             return
         if self._buffer:
-            j0 = self._n_put
-            j1 = j0 + self._buffered
-            nc = self._nc
             if len(self._buffer) == 1:  # one block: written as it is
                 times, *parts = self._buffer[0]
             else:
@@ -361,21 +433,17 @@ class TrajectoryWriter:
                     None if self._buffer[0][i] is None else np.concatenate([b[i] for b in self._buffer], axis=1)
                     for i in (1, 2, 3)
                 ]  # (3, k, n) each
-            nc["time"][j0:j1] = times
-            names = (("x", "y", "z"), ("vx", "vy", "vz"), SPIN_VARIABLES)
-            for part, group in zip(parts, names):
-                if part is not None:
-                    for c, name in enumerate(group):
-                        nc[name][j0:j1, :] = part[c]
-            self._n_put = j1
+            # time, then each (3, k, n) part's components: the file's order of the record variables
+            self._records.write_columns(self._n_put, [times] + [p[c] for p in parts if p is not None for c in range(3)])
+            self._n_put += self._buffered
             self._buffer.clear()
             self._buffered = 0
         if not sync:
             return
         if self._exits_pending:
-            self._nc["exit_time"][:] = self._exit_time
+            self._records.write_fixed("exit_time", self._exit_time)
             self._exits_pending = False
-        self._nc.sync()
+        self._records.commit(self._n_put)  # after the records it counts: a reader never sees half a record
         self.n_written = self._n_put
 
     def close(self, complete: bool = True) -> Path:
@@ -386,18 +454,25 @@ class TrajectoryWriter:
         """
         if self.closed:
             return self.path if complete else self.part
-        with NETCDF_LOCK:
-            try:
-                self._flush()
-                if complete:
-                    # same-size attribute value: the header does not grow, no data moves
-                    self._nc.setncattr("flowseq_complete", np.int32(1))
-            except (OSError, RuntimeError) as exc:
-                raise self._failed(exc) from None
-            failed = close_netcdf(self._nc)
-            self.closed = True
+        self._flush_or_fail()
+        self._records.close()
+        self.closed = True
+        if complete:
+            import netCDF4
+
+            with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
+                try:
+                    nc = netCDF4.Dataset(self.part, "a")
+                except (OSError, RuntimeError) as exc:
+                    raise self._failed(exc) from None
+                try:
+                    # a same-size attribute value: the header does not grow, no data moves
+                    nc.setncattr("flowseq_complete", np.int32(1))
+                except (OSError, RuntimeError) as exc:
+                    close_netcdf(nc, after_failure=True)
+                    raise self._failed(exc) from None
+                failed = close_netcdf(nc)
             if failed is not None:
-                self._nc = None
                 raise self._failed(failed) from None
         if not complete:
             return self.part
@@ -411,27 +486,6 @@ class TrajectoryWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close(complete=exc_type is None)
-
-
-def _cut_records(part: Path, nrecs: int) -> bool:
-    """Set the record count of a classic NetCDF file to ``nrecs`` (the synced observations); True if it opens.
-
-    After a failed write the header may count records that were never
-    completed; the count is a 4-byte big-endian integer after the magic
-    number (CDF-1 and CDF-2), rewritten in place (the file does not grow).
-    """
-    import netCDF4
-
-    try:
-        with open(part, "r+b") as fh:
-            if fh.read(3) != b"CDF":
-                return False
-            fh.seek(4)
-            fh.write(int(nrecs).to_bytes(4, "big"))
-        netCDF4.Dataset(part, "r").close()
-    except (OSError, RuntimeError):
-        return False
-    return True
 
 
 def trajectory_dataset(

@@ -5,21 +5,24 @@ a :class:`Recorder` then takes each recorded state, notes an interruption on
 the exception that caused it, and builds the returned dataset (and the
 picture) at the end.  The file formats are :mod:`flowseq.tracking.outputs`.
 
-Recording is kept off the stepping's critical path.  Each recorded state is
-copied (by the kernel :func:`flowseq.kernels.step.store`) into
-blocks laid out as the trajectory file and the returned dataset are: one
+Recording is kept off the stepping's critical path.  In memory, each
+recorded state is copied (by the kernel :func:`flowseq.kernels.step.store`)
+into one block for the whole run (their number is known at the start), one
 ``(obs, trajectory)`` array per component (x y z vx vy vz, and wx wy wz when
-the run records the spin).  In memory the block holds every
-record of the run (their number is known at the start), and the dataset is
-made of its transposed views, with no copy at the end.  To a file the blocks
-hold a few MiB (a divisor of ``flush_every`` records), and each full block
-goes to one writer thread (:class:`_Background`) that writes it in one piece
-per variable while the stepping fills the other block (the file is synced
-every ``flush_every`` records); the writer's first error is raised in the
-stepping thread at the next record (or at the end).  VTK files are written
-by the same thread, one per record.  :meth:`Recorder.settle` waits until
-every state handed over is written, so a callback sees the files as a
-synchronous writer would leave them.
+the run records the spin), and the dataset is made of its transposed views,
+with no copy at the end.  To a file, each state is copied (by
+:func:`flowseq.kernels.step.store_be`) into a block of the file's own bytes
+(:class:`flowseq.tracking.classic.RecordBlock`: big-endian records of a few
+MiB, a divisor of ``flush_every`` of them), and each full block goes to one
+writer thread (:class:`_Background`) that writes it with one pass, its whole
+pages with ``O_DIRECT``, while the stepping fills the other block (the
+file is synced every ``flush_every`` records; the run's last block goes
+through the page cache, the faster way once the stepping is over).  The
+writer's first error is raised in the stepping thread at the next record
+(or at the end).  VTK files are written by the same thread, one per
+record.  :meth:`Recorder.settle` waits until every state handed over is
+written, so a callback sees the files as a synchronous writer would leave
+them.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import xarray as xr
 
 from .._memory import prefaulted
 from ..kernels import step as _ks
+from .classic import RecordBlock
 from .outputs import TrajectoryWriter, check_trajectory_target, open_trajectories, trajectory_dataset
 from .vtp import VTKSeriesWriter
 
@@ -74,15 +78,11 @@ def _block_size(flush_every: int, n: int, components: int = 6) -> int:
 
 
 class _Block:
-    """Records in the file's layout: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``.
+    """Records in memory: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``."""
 
-    A block for the file also holds ``exits``, the exit times at its last
-    record (one buffer per block: the writer reads it while the stepping
-    fills the other block).
-    """
+    exits = None  # (a file's block keeps the exit times at its last record)
 
-    def __init__(self, size: int, n: int, components: int, exits: bool = False) -> None:
-        self.exits = np.full(n, np.nan) if exits else None
+    def __init__(self, size: int, n: int, components: int) -> None:
         self.states = prefaulted((components, size, n))  # a run's worth in memory: faulted in at once
         self.times = np.empty(size)
         self.k = 0  # records held
@@ -90,6 +90,12 @@ class _Block:
     @property
     def full(self) -> bool:
         return self.k == len(self.times)
+
+    def store(self, j: int, t: float, x: np.ndarray, v: np.ndarray, spin: np.ndarray | None) -> None:
+        _ks.store(np.ascontiguousarray(x), np.ascontiguousarray(v), self.states, j)
+        if spin is not None:
+            self.states[6:9, j] = np.asarray(spin).T
+        self.times[j] = t
 
     def positions(self, j: int) -> np.ndarray:
         return self.states[0:3, j].T
@@ -102,6 +108,50 @@ class _Block:
         k = self.k
         spin = self.states[6:9, :k] if len(self.states) > 6 else None
         return self.states[0:3, :k], self.states[3:6, :k], spin
+
+
+class _FileBlock:
+    """Records in the trajectory file's own bytes (:class:`~flowseq.tracking.classic.RecordBlock`).
+
+    ``exits`` holds the exit times at the block's last record (one buffer
+    per block: the writer reads it while the stepping fills the other block).
+    """
+
+    def __init__(self, records: RecordBlock, n: int) -> None:
+        self.records = records
+        self.exits = np.full(n, np.nan)
+
+    @property
+    def k(self) -> int:
+        return self.records.k
+
+    @k.setter
+    def k(self, value: int) -> None:
+        self.records.k = value
+
+    @property
+    def full(self) -> bool:
+        return self.records.k == self.records.capacity
+
+    def store(self, j: int, t: float, x: np.ndarray, v: np.ndarray, spin: np.ndarray | None) -> None:
+        rec = self.records
+        rec.put_time(j, "time", t)
+        rec.put(j, "x", x)
+        rec.put(j, "vx", v)
+        if spin is not None:
+            rec.put(j, "wx", spin)
+
+    def time(self, j: int) -> float:
+        return float(self.records.column(j, "time")[0])
+
+    def _triple(self, j: int, names: tuple[str, str, str]) -> np.ndarray:
+        return np.stack([self.records.column(j, name) for name in names], axis=1).astype(np.float64)
+
+    def positions(self, j: int) -> np.ndarray:
+        return self._triple(j, ("x", "y", "z"))
+
+    def velocities(self, j: int) -> np.ndarray:
+        return self._triple(j, ("vx", "vy", "vz"))
 
 
 class Recorder:
@@ -147,6 +197,7 @@ class Recorder:
         components = 9 if self.spin else 6
         #: when each particle first left the drag region (NaN: not yet)
         self.exit_time = np.full(n, np.nan)
+        self._exits_new = False  # exit_time changed since the last block handed to the file's writer
         self.vtk_writer = VTKSeriesWriter(vtk, force=force) if vtk is not None else None
         self.writer = None
         self._free: queue.Queue | None = None  # the file's blocks not being written
@@ -166,25 +217,26 @@ class Recorder:
             self._free = queue.Queue()
             size = min(_block_size(self.writer.flush_every, n, components), n_records)
             for _ in range(_FILE_BLOCKS):
-                self._free.put(_Block(size, n, components, exits=True))
-            self._block: _Block | None = None
+                self._free.put(_FileBlock(self.writer.new_block(size), n))
+            self._block: _Block | _FileBlock | None = None
+            self._handed = 0  # records handed to the writer thread
+            self._n_records = n_records
         else:
             self._block = _Block(n_records, n, components)  # the whole run
         has_files = self.writer is not None or self.vtk_writer is not None
         self._background = _Background(self._write, _QUEUE_SIZE, self._release) if has_files else None
 
-    def _write(self, what: str, block: _Block, j_or_exits) -> None:
+    def _write(self, what: str, block: _Block | _FileBlock, j_or_exits) -> None:
         if what == "vtk":
             j = j_or_exits
-            self.vtk_writer.write(block.times[j], block.positions(j), block.velocities(j), self.radii)
-        else:  # a block of the trajectory file, then the file synced
-            pos, vel, spin = block.columns()
-            self.writer.append(block.times[: block.k], pos, vel, j_or_exits, spin=spin)
+            t = block.time(j) if isinstance(block, _FileBlock) else block.times[j]
+            self.vtk_writer.write(t, block.positions(j), block.velocities(j), self.radii)
+        else:  # a block of the trajectory file (the run's last: nothing to share the CPU with), then the file synced
+            self.writer.append_records(block.records, j_or_exits, direct=what != "last")
 
-    def _release(self, what: str, block: _Block, _) -> None:
+    def _release(self, what: str, block: _Block | _FileBlock, _) -> None:
         """After a block is written (or dropped after an error): the stepping may fill it again."""
-        if what == "file":
-            block.k = 0
+        if what != "vtk":
             self._free.put(block)
 
     def record(
@@ -204,34 +256,37 @@ class Recorder:
         if self.spin and spin is None:
             raise ValueError("this run records the spin: Recorder.record needs spin=")
         block = self._block
-        if block is None:
+        if block is None:  # the next of the file's blocks, placed after the records handed over
             self._check_writer()
             block = self._block = self._free.get()
+            block.records.start(self._handed)
         if block.full:
-            raise RuntimeError(f"flowseq.track recorded more than the {len(block.times)} states it announced")
+            raise RuntimeError("flowseq.track recorded more states than it announced")
         j = block.k
-        _ks.store(np.ascontiguousarray(x), np.ascontiguousarray(v), block.states, j)
-        if self.spin:
-            block.states[6:9, j] = np.asarray(spin).T
-        block.times[j] = t
+        block.store(j, t, x, v, spin if self.spin else None)
         block.k = j + 1
         if self._background is None:
             return
-        if block.exits is not None and (exits_changed or j == 0):
-            np.copyto(block.exits, self.exit_time)  # the file's exit times: those of the block's last record
+        self._exits_new |= exits_changed
         if self.vtk_writer is not None:
             self._background.put(("vtk", block, j))
-        if self.writer is not None and block.full:
-            self._hand_over()
+        if self.writer is not None and (block.full or self._handed + block.k == self._n_records):
+            self._hand_over(last=self._handed + block.k == self._n_records)
 
     def _check_writer(self) -> None:
         if self._background is not None:
             self._background.check()
 
-    def _hand_over(self) -> None:
-        """Give the block being filled to the writer thread, with the exit times known now."""
+    def _hand_over(self, last: bool = False) -> None:
+        """Give the block being filled to the writer thread, with the exit times if they changed."""
         block, self._block = self._block, None
-        self._background.put(("file", block, block.exits))
+        self._handed += block.k
+        exits = None  # unchanged since the last block: not written again (8 MB at 10⁶ particles)
+        if self._exits_new:
+            exits = block.exits
+            np.copyto(exits, self.exit_time)  # the file's exit times: those of the block's last record
+            self._exits_new = False
+        self._background.put(("last" if last else "file", block, exits))
 
     def settle(self) -> None:
         """Wait until every recorded state is written (and raise the writer's error, if any)."""
@@ -244,7 +299,7 @@ class Recorder:
             return
         try:
             if self.writer is not None and self._block is not None and self._block.k:
-                self._hand_over()
+                self._hand_over(last=True)
         finally:
             bg, self._background = self._background, None
             bg.close()

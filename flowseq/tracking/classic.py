@@ -1,0 +1,411 @@
+"""The record section of a classic NetCDF file (CDF-1 and CDF-2), written in place beside netCDF-C.
+
+The trajectory file (:class:`flowseq.tracking.outputs.TrajectoryWriter`) is
+made by netCDF-C: dimensions, variables, attributes and the fixed-size
+variables.  Its records (one observation each: ``time`` and a row of every
+per-particle variable) are written here, straight into the file, in the
+layout the NetCDF classic format specification gives
+(https://docs.unidata.ucar.edu/netcdf-c/current/file_format_specifications.html):
+
+- :func:`read_layout` reads from the header where each variable begins;
+- a :class:`RecordBlock` holds a block of records as the file holds them
+  (big-endian, every record variable of a record side by side), in a
+  page-aligned buffer that mirrors the file's pages.  The tracker's store
+  kernel (:func:`flowseq.kernels.step.store_be`) fills it from the particle
+  state: the one copy of the data there is, the byte swap included;
+- :class:`RecordFile` writes a block with one pass over its bytes and then
+  rewrites the record count (``numrecs``, four bytes after the magic
+  number): a reader sees ``numrecs`` complete records at any moment.
+
+Why not netCDF-C for the records.  Recording every step of a run of 10⁵ to
+10⁶ particles writes 48 bytes per particle and step.  netCDF-C writes a
+block one variable at a time, reads each page back, converts on the way and
+copies everything into the page cache; with both cores busy stepping, that
+CPU is taken from the step (recording to the file cost 1.4-1.7 times no
+recording on the 2-core development machine).  Here the kernel writes the
+bytes in their final order, and the whole pages of a block go to the file
+with ``O_DIRECT``: the disk's DMA reads them from the block, no CPU copies
+them and no page of the page cache is allocated for them (new memory to a
+virtual machine, costly there).  The partial pages at a block's two ends
+are written through the page cache (they hold bytes of the neighbouring
+blocks); a file system that refuses ``O_DIRECT`` gets every byte that way.
+
+netCDF-C has the file closed while this module writes into it, and reads it
+back (the tests compare every value with the in-memory recording).
+"""
+
+from __future__ import annotations
+
+import errno
+import mmap
+import os
+import struct
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..kernels import step as _ks
+from ..kernels._jit import run
+
+__all__ = ["Layout", "read_layout", "reserve_header", "RecordBlock", "RecordFile", "set_numrecs", "cut_records"]
+
+#: bytes of each classic nc_type (NC_BYTE, NC_CHAR, NC_SHORT, NC_INT, NC_FLOAT, NC_DOUBLE)
+_TYPE_SIZE = {1: 1, 2: 1, 3: 2, 4: 4, 5: 4, 6: 8}
+_NC_DIMENSION, _NC_VARIABLE, _NC_ATTRIBUTE = 0x0A, 0x0B, 0x0C
+#: where the record count is: after the 4-byte magic number, 4 bytes big-endian (CDF-1 and CDF-2)
+NUMRECS_OFFSET = 4
+#: the alignment of ``O_DIRECT`` writes (file offset, length and memory) [bytes]: a page, which
+#: is a multiple of every disk's logical block
+ALIGN = mmap.PAGESIZE
+#: the largest piece of one write through the page cache [bytes].  Linux (6.x, ext4 and others)
+#: backs a large write with large page-cache folios; on the development VM a new large folio
+#: costs 2-4 ms per MB, against 0.2 ms per MB in pieces of 1 MB and less
+PIECE_BYTES = 256 * 2**10
+#: the store kernel writes big-endian values on a little-endian machine (elsewhere numpy does)
+_KERNEL = sys.byteorder == "little"
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where a classic file keeps its variables.
+
+    ``begins`` maps every variable to its byte offset (a record variable's
+    first record); ``record`` lists the record variables in file order,
+    ``sizes`` their bytes in one record, and ``recsize`` is the bytes of one
+    record (all of them); ``numrecs`` the record count when the header was
+    read.
+    """
+
+    begins: dict[str, int]
+    record: tuple[str, ...]
+    sizes: dict[str, int]
+    recsize: int
+    numrecs: int
+
+    @property
+    def base(self) -> int:
+        """The offset of the first record."""
+        return self.begins[self.record[0]]
+
+
+class _Header:
+    """A cursor over the bytes of a classic header (big-endian)."""
+
+    def __init__(self, data: bytes, path: Path):
+        self.data, self.pos, self.path = data, 0, path
+
+    def take(self, n: int) -> bytes:
+        if self.pos + n > len(self.data):
+            raise ValueError(f"{self.path}: the NetCDF header ends early (at byte {len(self.data)})")
+        out = self.data[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
+    def u32(self) -> int:
+        return int.from_bytes(self.take(4), "big")
+
+    def u64(self) -> int:
+        return int.from_bytes(self.take(8), "big")
+
+    def name(self) -> str:
+        n = self.u32()
+        text = self.take(n).decode("utf-8")
+        self.take(-n % 4)
+        return text
+
+    def attributes(self) -> None:
+        """Skip an attribute list (absent, or NC_ATTRIBUTE and its entries)."""
+        tag, count = self.u32(), self.u32()
+        if tag not in (0, _NC_ATTRIBUTE):
+            raise ValueError(f"{self.path}: not a classic NetCDF attribute list (tag {tag:#x} at byte {self.pos - 8})")
+        for _ in range(count):
+            self.name()
+            nc_type, nelems = self.u32(), self.u32()
+            size = nelems * _TYPE_SIZE[nc_type]
+            self.take(size + (-size % 4))
+
+
+def read_layout(path: str | os.PathLike) -> Layout:
+    """The :class:`Layout` of the classic NetCDF file ``path`` (CDF-1 or CDF-2), from its header.
+
+    Raises
+    ------
+    ValueError
+        Not a classic file of version 1 or 2 (``CDF\\x01``, ``CDF\\x02``), or a
+        header this reader does not follow.
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        data = fh.read(1 << 20)  # a header of thousands of variables fits: one read
+    head = _Header(data, path)
+    magic = head.take(4)
+    if magic[:3] != b"CDF" or magic[3] not in (1, 2):
+        raise ValueError(f"{path} is not a classic NetCDF file of version 1 or 2 (starts {magic!r})")
+    offset = head.u64 if magic[3] == 2 else head.u32
+    numrecs = head.u32()
+    tag, count = head.u32(), head.u32()
+    if tag not in (0, _NC_DIMENSION):
+        raise ValueError(f"{path}: not a classic NetCDF dimension list (tag {tag:#x})")
+    lengths = []
+    for _ in range(count):
+        head.name()
+        lengths.append(head.u32())  # 0: the record dimension
+    head.attributes()
+    tag, count = head.u32(), head.u32()
+    if tag not in (0, _NC_VARIABLE):
+        raise ValueError(f"{path}: not a classic NetCDF variable list (tag {tag:#x})")
+    begins: dict[str, int] = {}
+    record: list[tuple[str, int]] = []
+    for _ in range(count):
+        name = head.name()
+        dimids = [head.u32() for _ in range(head.u32())]
+        head.attributes()
+        head.u32()  # nc_type
+        vsize = head.u32()
+        begins[name] = offset()
+        if dimids and lengths[dimids[0]] == 0:
+            record.append((name, vsize))
+    # a lone record variable is not padded to 4 bytes; flowseq's are float64 rows, padded or not alike
+    recsize = sum(vsize for _, vsize in record)
+    return Layout(begins, tuple(name for name, _ in record), dict(record), recsize, numrecs)
+
+
+def _write_all(fd: int, data: memoryview, offset: int, piece: int = PIECE_BYTES) -> None:
+    """``pwrite`` all of ``data`` at ``offset``, in pieces of at most ``piece`` bytes."""
+    while data:
+        done = os.pwrite(fd, data[:piece], offset)
+        data, offset = data[done:], offset + done
+
+
+def set_numrecs(fd: int, numrecs: int) -> None:
+    """Rewrite the record count of the open classic file ``fd`` (the file does not grow)."""
+    _write_all(fd, memoryview(int(numrecs).to_bytes(4, "big")), NUMRECS_OFFSET)
+
+
+def cut_records(path: str | os.PathLike, numrecs: int) -> bool:
+    """Count only ``numrecs`` records in the classic file ``path`` (after a failed write); True if it then opens.
+
+    After a failed write the header may count records that were never
+    completed: the count is rewritten in place (the file does not grow) and
+    the file opened with netCDF-C to check it.
+    """
+    import netCDF4
+
+    try:
+        with open(path, "r+b") as fh:
+            if fh.read(3) != b"CDF":
+                return False
+            set_numrecs(fh.fileno(), numrecs)
+        netCDF4.Dataset(path, "r").close()
+    except (OSError, RuntimeError):
+        return False
+    return True
+
+
+#: free room left in the header of a new file [bytes] (:func:`reserve_header`)
+HEADER_ROOM = 64 * 2**10
+
+
+def reserve_header(nc, room: int = HEADER_ROOM) -> bool:
+    """Leave ``room`` bytes free in the header of the new classic ``netCDF4.Dataset`` ``nc``; True if done.
+
+    netCDF4 ends define mode after every variable and attribute it adds to a
+    classic file, and netCDF-C then moves every fixed variable's data behind
+    the grown header, 8 KiB at a time (110 ms for the trajectory file of
+    10⁶ particles, against 2 ms with room).  netCDF-C's ``nc__enddef`` (its
+    tuning entry, which the netCDF4 package does not wrap) sets the room once,
+    and netCDF-C keeps the variables where they are while the header fits
+    (the first variable's data begins on a page).  Call it after
+    the first variable is defined, before any fixed variable has data.
+    Where netCDF4's library cannot be reached this way, nothing is done
+    (the file is the same, made more slowly).
+    """
+    import ctypes
+
+    try:
+        import netCDF4._netCDF4 as ext
+
+        enddef = ctypes.CDLL(ext.__file__).nc__enddef  # found in the library the extension links
+        enddef.argtypes = [ctypes.c_int] + [ctypes.c_size_t] * 4
+        enddef.restype = ctypes.c_int
+        nc._redef()
+        return enddef(nc._grpid, room, ALIGN, 0, ALIGN) == 0
+    except (AttributeError, ImportError, OSError):
+        return False
+
+
+def _page_aligned(nbytes: int) -> np.ndarray:
+    """``nbytes`` uninitialised bytes starting on a page, faulted in at once (in small pages)."""
+    size = -(-max(nbytes, 1) // ALIGN) * ALIGN
+    flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
+    try:
+        return np.frombuffer(mmap.mmap(-1, size, flags=flags), dtype=np.uint8)
+    except (OSError, ValueError, AttributeError):  # no anonymous mapping here: an aligned view of an array
+        raw = np.empty(size + ALIGN, dtype=np.uint8)
+        skip = -raw.ctypes.data % ALIGN
+        return raw[skip : skip + size]
+
+
+class RecordBlock:
+    """Up to ``capacity`` consecutive records of a :class:`RecordFile`, as the file holds them.
+
+    :meth:`start` places the block at a record of the file; byte 0 of the
+    buffer then stands for the file's byte ``offset - lead`` (the start of
+    the page that holds the block's first record), so the block's whole pages
+    lie on whole pages of the file.  :meth:`put` and :meth:`put_time` fill
+    record ``j`` of the block (0 ≤ j < capacity); ``k`` counts the records
+    filled (the caller sets it).
+    """
+
+    def __init__(self, layout: Layout, capacity: int, n: int) -> None:
+        self.layout, self.capacity, self.n = layout, int(capacity), int(n)
+        self.bytes = _page_aligned(self.capacity * layout.recsize + ALIGN)
+        self.words = self.bytes[: len(self.bytes) // 4 * 4].view(np.uint32)
+        self.j0 = 0  # the file's record that is the block's record 0
+        self.offset = layout.base  # its byte in the file
+        self.lead = self.offset % ALIGN  # and in the buffer
+        self.k = 0
+
+    def start(self, j0: int) -> None:
+        """Place the block at the file's record ``j0``, empty."""
+        self.j0 = int(j0)
+        self.offset = self.layout.base + self.j0 * self.layout.recsize
+        self.lead = self.offset % ALIGN
+        self.k = 0
+
+    def _byte(self, j: int, name: str) -> int:
+        """Where variable ``name`` of record ``j`` is in the buffer."""
+        return self.lead + j * self.layout.recsize + self.layout.begins[name] - self.layout.base
+
+    def put_time(self, j: int, name: str, value: float) -> None:
+        """Set the scalar record variable ``name`` (float64) of record ``j``."""
+        i = self._byte(j, name)
+        self.bytes[i : i + 8] = np.frombuffer(struct.pack(">d", value), dtype=np.uint8)
+
+    def put(self, j: int, first: str, values: np.ndarray) -> None:
+        """Set the three row variables from ``first`` on (``x y z``, ...) of record ``j`` from ``values`` (n, 3)."""
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        if values.shape != (self.n, 3):
+            raise ValueError(f"a record takes ({self.n}, 3) values, got {values.shape}")
+        i = self._byte(j, first)
+        if _KERNEL:  # the file's rows of one record are side by side (RecordFile checks), 2 words per value
+            run(_ks.store_be, self.n, values.view(np.uint64), self.words, i // 4, 2 * self.n)
+        else:
+            np.ndarray((3, self.n), dtype=">f8", buffer=self.bytes, offset=i)[...] = values.T
+
+    def column(self, j: int, name: str) -> np.ndarray:
+        """The value(s) of variable ``name`` in record ``j`` (a big-endian view, no copy)."""
+        count = self.layout.sizes[name] // 8
+        return np.ndarray((count,), dtype=">f8", buffer=self.bytes, offset=self._byte(j, name))
+
+    def columns(self, name: str) -> np.ndarray:
+        """Variable ``name`` of the ``k`` records filled: ``(k,)`` or ``(k, n)``, a big-endian view."""
+        count, step = self.layout.sizes[name] // 8, self.layout.recsize
+        shape, strides = ((self.k,), (step,)) if count == 1 else ((self.k, count), (step, 8))
+        return np.ndarray(shape, dtype=">f8", buffer=self.bytes, offset=self._byte(0, name), strides=strides)
+
+
+class RecordFile:
+    """Writes records of float64 variables (and fixed float64 variables) into a classic file.
+
+    Parameters
+    ----------
+    path : path
+        The file, made by netCDF-C and closed: its header and fixed variables
+        are written.
+    names : sequence of str
+        The record variables, in the order of the columns given to
+        :meth:`write_columns`: every record variable of the file, the first
+        one float64 value per record (``time``), each other a row of ``n``,
+        in file order and side by side (as netCDF-C lays out float64 rows).
+    n : int
+        The length of the rows.
+    direct : bool
+        Write the blocks' whole pages with ``O_DIRECT`` where the file system
+        takes it.
+    """
+
+    def __init__(self, path: str | os.PathLike, names: tuple[str, ...], n: int, direct: bool = True) -> None:
+        self.path, self.n = Path(path), int(n)
+        self.layout = layout = read_layout(path)
+        if tuple(names) != layout.record:
+            raise ValueError(f"{path} has the record variables {layout.record}, not {tuple(names)}")
+        begins = [layout.begins[name] for name in names]
+        sizes = [8] + [8 * self.n] * (len(names) - 1)
+        if any(b1 - b0 != s for b0, b1, s in zip(begins, begins[1:], sizes)) or layout.recsize != sum(sizes):
+            raise ValueError(f"{path}: the records are not a float64 value and rows of {self.n} float64, side by side")
+        self.fd = os.open(path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+        self.direct_fd = -1
+        if direct and hasattr(os, "O_DIRECT"):
+            try:
+                self.direct_fd = os.open(path, os.O_RDWR | os.O_DIRECT | getattr(os, "O_CLOEXEC", 0))
+            except OSError:  # the file system does not take O_DIRECT (some do not): the page cache
+                pass
+        self._scratch: RecordBlock | None = None  # for write_columns
+
+    def new_block(self, capacity: int) -> RecordBlock:
+        """An empty block for ``capacity`` records of this file."""
+        return RecordBlock(self.layout, capacity, self.n)
+
+    def write(self, block: RecordBlock, direct: bool = True) -> None:
+        """Write the ``block.k`` records of ``block`` at its place in the file.
+
+        With ``direct``, its whole pages go with ``O_DIRECT`` (if the file
+        system takes it): no CPU copies them, but the disk's speed limits the
+        write (1.4 GB/s on the development VM).  Without, everything goes
+        through the page cache, in pieces (4 GB/s there, taking the CPU): the
+        faster way when no other work shares the CPU, as for a run's last block.
+        """
+        start, end = block.offset, block.offset + block.k * self.layout.recsize
+        origin = start - block.lead  # the file's byte at the buffer's byte 0
+        data = memoryview(block.bytes)
+        # the whole pages between the first and last partial ones: O_DIRECT
+        a, b = -(-start // ALIGN) * ALIGN, end // ALIGN * ALIGN
+        if not direct or self.direct_fd < 0 or b <= a:
+            a = b = end
+        _write_all(self.fd, data[start - origin : a - origin], start)
+        while a < b:
+            try:
+                done = os.pwrite(self.direct_fd, data[a - origin : b - origin], a)
+            except OSError as exc:
+                if exc.errno != errno.EINVAL:
+                    raise
+                done = 0  # this file system refuses this alignment after all: the page cache from now on
+                os.close(self.direct_fd)
+                self.direct_fd = -1
+            if done % ALIGN or done == 0:  # a partial page written, or nothing: the rest through the page cache
+                _write_all(self.fd, data[a + done - origin : b - origin], a + done)
+                break
+            a += done
+        _write_all(self.fd, data[b - origin : end - origin], b)
+
+    def write_columns(self, j0: int, columns: list[np.ndarray]) -> None:
+        """Write records ``j0 .. j0 + k - 1``: ``columns[i]`` is record variable ``i``, ``(k,)`` or ``(k, n)``."""
+        k = len(columns[0])
+        if self._scratch is None or self._scratch.capacity < k:
+            self._scratch = self.new_block(k)
+        block = self._scratch
+        block.start(j0)
+        block.k = k
+        for name, col in zip(self.layout.record, columns):
+            block.columns(name)[...] = col  # the byte swap, in the one copy
+        self.write(block)
+
+    def write_fixed(self, name: str, values: np.ndarray) -> None:
+        """Overwrite the fixed variable ``name`` with ``values`` (of the variable's type: float64, int32, ...)."""
+        values = np.asarray(values)
+        data = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder(">"))
+        _write_all(self.fd, memoryview(data.reshape(-1).view(np.uint8)), self.layout.begins[name])
+
+    def commit(self, numrecs: int) -> None:
+        """Count ``numrecs`` records in the header (after they are written)."""
+        set_numrecs(self.fd, numrecs)
+
+    def close(self) -> None:
+        for attr in ("direct_fd", "fd"):
+            fd = getattr(self, attr)
+            if fd >= 0:
+                setattr(self, attr, -1)
+                os.close(fd)

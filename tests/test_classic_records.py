@@ -1,0 +1,185 @@
+"""The trajectory file's records written in place (flowseq.tracking.classic), checked against netCDF-C's reading."""
+
+from __future__ import annotations
+
+import errno
+import os
+
+import netCDF4
+import numpy as np
+import pytest
+
+from flowseq.kernels import step as _ks
+from flowseq.kernels._jit import run
+from flowseq.tracking import classic
+from flowseq.tracking.classic import ALIGN, HEADER_ROOM, read_layout
+from flowseq.tracking.outputs import TrajectoryWriter, open_trajectories
+
+NAMES = ("time", "x", "y", "z", "vx", "vy", "vz")
+
+
+def _states(n: int, k: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return np.cumsum(rng.uniform(0.1, 1.0, k)), rng.standard_normal((k, n, 3)), rng.standard_normal((k, n, 3))
+
+
+def _fill(block, j: int, t: float, x: np.ndarray, v: np.ndarray) -> None:
+    block.put_time(j, "time", t)
+    block.put(j, "x", x)
+    block.put(j, "vx", v)
+
+
+def _append(w, block, j0: int, count: int, times, x, v, exits=None, direct: bool = True) -> None:
+    """Fill ``block`` with observations ``j0 .. j0 + count - 1`` and hand it to the writer ``w``."""
+    block.start(j0)
+    for j in range(count):
+        _fill(block, j, times[j0 + j], x[j0 + j], v[j0 + j])
+    block.k = count
+    w.append_records(block, exits, direct=direct)
+
+
+def _check_file(path, times, x, v) -> None:
+    """What netCDF-C reads back: every record value, bit for bit."""
+    with netCDF4.Dataset(path) as nc:
+        assert nc.dimensions["obs"].size == len(times)
+        np.testing.assert_array_equal(nc["time"][:], times)
+        for c, name in enumerate("xyz"):
+            np.testing.assert_array_equal(nc[name][:], x[:, :, c])
+            np.testing.assert_array_equal(nc["v" + name][:], v[:, :, c])
+
+
+@pytest.mark.parametrize("n", [1, 3, 85, 1000, 20_000])
+@pytest.mark.parametrize("direct", [True, False])
+def test_blocks_of_any_size_land_where_netcdf_c_reads_them(tmp_path, n, direct):
+    # records of 8 + 48 n bytes: blocks begin and end anywhere within a page, or span many pages
+    k = 9
+    times, x, v = _states(n, k)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, flush_every=100)
+    block = w.new_block(4)
+    j0 = 0
+    for size in (1, 4, 2, 1, 1):
+        _append(w, block, j0, size, times, x, v, direct=direct)
+        j0 += size
+    assert w.n_put == k
+    _check_file(w.close(), times, x, v)
+
+
+def test_direct_writes_leave_the_fixed_variables_and_the_neighbouring_records_alone(tmp_path):
+    n = 2000  # 96 008-byte records: the whole pages of each block go with O_DIRECT where the disk takes it
+    times, x, v = _states(n, 6)
+    exits = np.where(np.arange(n) % 3 == 0, 0.5, np.nan)
+    radii = np.linspace(1e-5, 2e-5, n)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, radii=radii, flush_every=1)
+    block = w.new_block(2)
+    for j0 in (0, 2, 4):
+        _append(w, block, j0, 2, times, x, v, exits if j0 == 2 else None)
+    path = w.close()
+    _check_file(path, times, x, v)
+    with netCDF4.Dataset(path) as nc:
+        np.testing.assert_array_equal(nc["exit_time"][:].filled(np.nan), exits)
+        np.testing.assert_array_equal(nc["radius"][:], radii)
+        np.testing.assert_array_equal(nc["trajectory"][:], np.arange(n))
+        assert nc.getncattr("flowseq_complete") == 1
+
+
+def test_a_file_system_refusing_direct_writes_gets_them_through_the_page_cache(tmp_path, monkeypatch):
+    n = 5000
+    times, x, v = _states(n, 3)
+    w = TrajectoryWriter(tmp_path / "t.nc", n)
+    records = w._records
+    if records.direct_fd < 0:  # this file system already refused O_DIRECT at open
+        records.direct_fd = os.open(tmp_path / "t.nc.part", os.O_RDWR)
+    direct_fd = records.direct_fd
+    real = os.pwrite
+
+    def refusing(fd, data, offset):
+        if fd == direct_fd:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", refusing)
+    _append(w, w.new_block(3), 0, 3, times, x, v)
+    assert records.direct_fd == -1  # from now on, everything through the page cache
+    _check_file(w.close(), times, x, v)
+
+
+def test_store_kernel_writes_the_bytes_of_big_endian_float64():
+    rng = np.random.default_rng(5)
+    n = 40_000  # above PARALLEL_MIN: the parallel twin; the serial one below
+    values = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-300, 300, (n, 3))
+    values[:6, 0] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, np.finfo(float).max]
+    for count in (n, 100):
+        part = values[:count]
+        words = np.zeros(1 + 6 * count, dtype=np.uint32)  # one word ahead: the values start 4 bytes in
+        run(_ks.store_be, count, part.view(np.uint64), words, 1, 2 * count)
+        got = words.view(np.uint8)[4:].tobytes()
+        assert got == part.T.astype(">f8").tobytes()
+
+
+def test_the_numpy_path_writes_the_same_bytes_as_the_kernel(tmp_path, monkeypatch):
+    n = 50
+    times, x, v = _states(n, 2)
+    monkeypatch.setattr(classic, "_KERNEL", False)  # as on a big-endian machine
+    w = TrajectoryWriter(tmp_path / "t.nc", n)
+    _append(w, w.new_block(2), 0, 2, times, x, v)
+    _check_file(w.close(), times, x, v)
+
+
+def test_the_header_has_room_and_the_data_begins_on_a_page(tmp_path):
+    n = 10_000
+    w = TrajectoryWriter(tmp_path / "t.nc", n, radii=np.full(n, 1e-5), density=np.full(n, 2500.0))
+    layout = read_layout(w.part)
+    w.close()
+    first = min(layout.begins.values())
+    assert first >= HEADER_ROOM and first % ALIGN == 0  # netCDF-C moved no data while the header grew
+    assert layout.record == NAMES and layout.recsize == 8 + 48 * n
+
+
+def test_without_netcdf_c_tuning_the_file_is_the_same(tmp_path, monkeypatch):
+    n = 300
+    times, x, v = _states(n, 4)
+    files = []
+    for reserve in (True, False):
+        if not reserve:
+            monkeypatch.setattr("flowseq.tracking.outputs.reserve_header", lambda nc: False)
+        w = TrajectoryWriter(tmp_path / f"t{reserve}.nc", n, radii=np.full(n, 1e-5))
+        for j in range(4):
+            w.append(times[j], x[j], v[j])
+        files.append(w.close())
+    a, b = (open_trajectories(f) for f in files)
+    for name in ("time", "x", "vz", "radius", "exit_time", "trajectory"):
+        np.testing.assert_array_equal(a[name].values, b[name].values)
+    assert read_layout(files[1]).begins["trajectory"] < HEADER_ROOM  # the layout netCDF-C picks by itself
+    a.close()
+    b.close()
+
+
+def test_the_record_count_is_rewritten_only_after_the_records(tmp_path):
+    n = 10
+    times, x, v = _states(n, 3)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, flush_every=2)
+    for j in range(3):
+        w.append(times[j], x[j], v[j])
+    # two observations synced: another process sees two (the third waits in the buffer)
+    assert read_layout(w.part).numrecs == 2 and w.n_written == 2
+    with netCDF4.Dataset(w.part) as nc:
+        np.testing.assert_array_equal(nc["x"][:], x[:2, :, 0])
+    _check_file(w.close(), times, x, v)
+
+
+def test_a_block_must_start_at_the_next_observation(tmp_path):
+    w = TrajectoryWriter(tmp_path / "t.nc", 4)
+    block = w.new_block(1)
+    block.start(1)
+    block.k = 1
+    with pytest.raises(ValueError, match="this block starts at observation 1; the next one of .*t.nc.part is 0"):
+        w.append_records(block)
+    w.close()
+
+
+def test_read_layout_refuses_what_it_does_not_follow(tmp_path):
+    path = tmp_path / "h5.nc"
+    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
+        nc.createDimension("a", 2)
+    with pytest.raises(ValueError, match="is not a classic NetCDF file of version 1 or 2"):
+        read_layout(path)
