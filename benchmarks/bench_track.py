@@ -33,6 +33,7 @@ shared: the load average is printed before and after.
 
     python benchmarks/bench_track.py                # all of it
     python benchmarks/bench_track.py --warm-memory  # the same, glibc keeping freed memory (see below)
+    python benchmarks/bench_track.py --recording    # only rec nc/none at 1e5 and 1e6, best of 5
     python benchmarks/bench_track.py --threads      # (internal) one thread-scaling run
 
 On the development VM a transparent huge page costs 10-14 ms/MB the first
@@ -107,12 +108,19 @@ def particles(n: int, seed: int = 1):
 
 
 def _best(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
-    """The best time of each of ``fns``; ``before[k]()`` runs, untimed, before each call of ``fns[k]``."""
+    """The best time of each of ``fns``; ``before[k]()`` runs, untimed, before each call of ``fns[k]``.
+
+    Each call starts with the page cache clean (``os.sync``, untimed): the
+    kernel writes dirty pages back 30 s after they were written, and the
+    bytes an earlier call wrote would otherwise go to disk during a later one.
+    """
     best = {k: np.inf for k in fns}
     for _ in range(repeat):  # interleaved: a shared machine slows all of them alike
         for k, fn in fns.items():
             if before and k in before:
                 before[k]()
+            if hasattr(os, "sync"):
+                os.sync()
             t0 = time.perf_counter()
             fn()
             best[k] = min(best[k], time.perf_counter() - t0)
@@ -302,6 +310,37 @@ def main() -> None:
     print(f"numpy RK4 tracer (Parcels-style), 1e5 particles: {rk4 / (5 * 100_000) * 1e6:.3f} us/particle-step")
 
 
+def recording(repeat: int = 5) -> None:
+    """``--recording``: only recording every step to a file / none, interleaved, at 1e5 and 1e6 particles.
+
+    Fewer runs between the two it compares than in the whole benchmark (no
+    raw writes, no in-memory recording filling memory in between), repeated
+    ``repeat`` times, best of each.
+    """
+    all_drags = drags()
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        target = Path(tmp) / "rec.nc"
+        for n, steps in ((100_000, 20), (1_000_000, 4)):
+            for name, drag in all_drags.items():
+                pos, rad = particles(n)
+                vel = drag.fluid_velocity(pos, time=0.0)
+                kw = dict(t_end=steps * DT, dt=DT)
+                fns = {
+                    "none": lambda: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw),
+                    "nc": lambda: track(drag, pos, vel, rad, 2500.0, output=target, **kw).close(),
+                }
+                for fn in fns.values():  # warm up
+                    target.unlink(missing_ok=True)
+                    fn()
+                b = _best(fns, repeat, before={"nc": lambda: target.unlink(missing_ok=True)})
+                print(
+                    f"{name:10s} {n:8d} none {b['none'] * 1e3:7.1f} ms  to a file {b['nc'] * 1e3:7.1f} ms  "
+                    f"rec nc/none {b['nc'] / b['none']:.2f}"
+                )
+    print(f"load average {os.getloadavg()[0]:.2f}")
+
+
 _WARM = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(2**46)}
 
 if __name__ == "__main__":
@@ -309,5 +348,7 @@ if __name__ == "__main__":
         os.execve(sys.executable, [sys.executable, *sys.argv], dict(os.environ, **_WARM))
     if "--threads" in sys.argv:
         thread_run()
+    elif "--recording" in sys.argv:
+        recording()
     else:
         main()
