@@ -183,3 +183,83 @@ def test_read_layout_refuses_what_it_does_not_follow(tmp_path):
         nc.createDimension("a", 2)
     with pytest.raises(ValueError, match="is not a classic NetCDF file of version 1 or 2"):
         read_layout(path)
+
+
+def test_an_exit_the_steps_do_not_count_still_reaches_the_file(tmp_path):
+    # the fused step counts a particle's exit under its status code: one that leaves the region while
+    # outside the field's window (outside="zero") is not counted as EXITED, yet its exit time is set
+    import flowseq
+
+    grid = flowseq.Grid.from_region(flowseq.Block(0, 1, 0, 1, 0, 1), 0.1)
+    window = grid.subgrid((0, 0, 0), (5, 10, 10))  # the field covers x in [0, 0.5] only
+    field = flowseq.make_field(window, {"U_fluid": np.zeros(window.shape + (3,))})
+    region = flowseq.Block(0.1, 0.91, 0.1, 0.9, 0.1, 0.9)
+    drag = flowseq.DragForce(field, flowseq.SchillerNaumann(1e-6, 1000.0), region=region, outside="zero")
+    x0 = np.array([[0.80, 0.5, 0.5], [0.3, 0.5, 0.5]])
+    v0 = np.array([[3.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # the first leaves through x = 0.91 at t = 0.04
+    kw = dict(t_end=0.10, dt=0.01, gravity=(0, 0, 0))
+    mem = flowseq.track(drag, x0, v0, np.full(2, 1e-5), 2500.0, **kw)
+    assert mem["exit_time"].values[0] == pytest.approx(0.04) and np.isnan(mem["exit_time"].values[1])
+    ds = flowseq.track(drag, x0, v0, np.full(2, 1e-5), 2500.0, output=tmp_path / "t.nc", flush_every=1, **kw)
+    np.testing.assert_array_equal(ds["exit_time"].values, mem["exit_time"].values)
+    ds.close()
+
+
+def test_one_particle_and_several_observations_per_write(tmp_path):
+    times, x, v = _states(1, 3)
+    w = TrajectoryWriter(tmp_path / "t.nc", 1, flush_every=10)
+    for j in range(3):
+        w.append(times[j], x[j], v[j])
+    _check_file(w.close(), times, x, v)
+
+
+def test_a_failed_write_checks_the_file_under_the_netcdf_lock(tmp_path, monkeypatch):
+    from flowseq.io.netcdf_ import NETCDF_LOCK
+    from flowseq.tracking import outputs
+
+    held = []
+    real = outputs.cut_records
+    monkeypatch.setattr(outputs, "cut_records", lambda *a: held.append(NETCDF_LOCK._is_owned()) or real(*a))
+
+    def failing(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    w = TrajectoryWriter(tmp_path / "t.nc", 4)
+    monkeypatch.setattr(classic.RecordFile, "write_columns", failing)
+    w.append(0.0, np.zeros((4, 3)), np.zeros((4, 3)))
+    with pytest.raises(OSError, match=r"writing .*t.nc.part failed: .*; the 0 complete observation\(s\)"):
+        w.flush()
+    assert held == [True]
+
+
+def test_a_header_larger_than_the_first_read(tmp_path):
+    note = "a" * 1_100_000  # more than the 1 MiB read_layout takes at first
+    w = TrajectoryWriter(tmp_path / "t.nc", 3, attrs={"note": note})
+    w.append(0.5, np.ones((3, 3)), np.ones((3, 3)))
+    with netCDF4.Dataset(w.close()) as nc:
+        assert nc.getncattr("note") == note and nc["x"][0, 0] == 1.0
+
+
+def test_blocks_are_checked(tmp_path):
+    w = TrajectoryWriter(tmp_path / "t.nc", 4)
+    other = TrajectoryWriter(tmp_path / "u.nc", 4)
+    block = w.new_block(2)
+    with pytest.raises(IndexError, match="record 2 of a block of 2"):
+        block.put(2, "x", np.zeros((4, 3)))
+    with pytest.raises(ValueError, match=r"was not made by new_block of the writer of .*u.nc.part"):
+        other.append_records(block)
+    w.close()
+    other.close()
+
+
+def test_reserve_header_gives_up_quietly_on_other_netcdf4_internals(tmp_path, monkeypatch):
+    import ctypes
+
+    def broken(*args, **kwargs):
+        raise ctypes.ArgumentError("argument 1: wrong type")
+
+    monkeypatch.setattr(ctypes, "CDLL", broken)
+    with netCDF4.Dataset(tmp_path / "t.nc", "w", format="NETCDF3_64BIT_OFFSET") as nc:
+        nc.createDimension("a", 2)
+        nc.createVariable("v", "f8", ("a",))
+        assert classic.reserve_header(nc) is False

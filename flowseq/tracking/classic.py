@@ -90,6 +90,10 @@ class Layout:
         return self.begins[self.record[0]]
 
 
+class _Short(Exception):
+    """The header goes on beyond the bytes read."""
+
+
 class _Header:
     """A cursor over the bytes of a classic header (big-endian)."""
 
@@ -98,7 +102,7 @@ class _Header:
 
     def take(self, n: int) -> bytes:
         if self.pos + n > len(self.data):
-            raise ValueError(f"{self.path}: the NetCDF header ends early (at byte {len(self.data)})")
+            raise _Short
         out = self.data[self.pos : self.pos + n]
         self.pos += n
         return out
@@ -137,9 +141,20 @@ def read_layout(path: str | os.PathLike) -> Layout:
         header this reader does not follow.
     """
     path = Path(path)
+    size = 1 << 20  # a header of thousands of variables fits in one read
     with open(path, "rb") as fh:
-        data = fh.read(1 << 20)  # a header of thousands of variables fits: one read
-    head = _Header(data, path)
+        while True:
+            data = fh.read(size)
+            try:
+                return _parse(_Header(data, path), path)
+            except _Short:
+                if len(data) < size:  # the whole file read: it is cut
+                    raise ValueError(f"{path}: the NetCDF header ends early (at byte {len(data)})") from None
+            size *= 4
+            fh.seek(0)
+
+
+def _parse(head: _Header, path: Path) -> Layout:
     magic = head.take(4)
     if magic[:3] != b"CDF" or magic[3] not in (1, 2):
         raise ValueError(f"{path} is not a classic NetCDF file of version 1 or 2 (starts {magic!r})")
@@ -232,7 +247,7 @@ def reserve_header(nc, room: int = HEADER_ROOM) -> bool:
         enddef.restype = ctypes.c_int
         nc._redef()
         return enddef(nc._grpid, room, ALIGN, 0, ALIGN) == 0
-    except (AttributeError, ImportError, OSError):
+    except Exception:  # a netCDF4 whose internals differ (no such name, another type): netCDF-C's own layout
         return False
 
 
@@ -277,6 +292,8 @@ class RecordBlock:
 
     def _byte(self, j: int, name: str) -> int:
         """Where variable ``name`` of record ``j`` is in the buffer."""
+        if not 0 <= j < self.capacity:
+            raise IndexError(f"record {j} of a block of {self.capacity}")
         return self.lead + j * self.layout.recsize + self.layout.begins[name] - self.layout.base
 
     def put_time(self, j: int, name: str, value: float) -> None:
@@ -301,10 +318,11 @@ class RecordBlock:
         return np.ndarray((count,), dtype=">f8", buffer=self.bytes, offset=self._byte(j, name))
 
     def columns(self, name: str) -> np.ndarray:
-        """Variable ``name`` of the ``k`` records filled: ``(k,)`` or ``(k, n)``, a big-endian view."""
+        """Variable ``name`` of the ``k`` records filled: ``(k, values per record)``, a big-endian view."""
         count, step = self.layout.sizes[name] // 8, self.layout.recsize
-        shape, strides = ((self.k,), (step,)) if count == 1 else ((self.k, count), (step, 8))
-        return np.ndarray(shape, dtype=">f8", buffer=self.bytes, offset=self._byte(0, name), strides=strides)
+        return np.ndarray(
+            (self.k, count), dtype=">f8", buffer=self.bytes, offset=self._byte(0, name), strides=(step, 8)
+        )
 
 
 class RecordFile:
@@ -390,7 +408,8 @@ class RecordFile:
         block.start(j0)
         block.k = k
         for name, col in zip(self.layout.record, columns):
-            block.columns(name)[...] = col  # the byte swap, in the one copy
+            target = block.columns(name)
+            target[...] = np.reshape(col, target.shape)  # the byte swap, in the one copy
         self.write(block)
 
     def write_fixed(self, name: str, values: np.ndarray) -> None:
@@ -404,8 +423,21 @@ class RecordFile:
         set_numrecs(self.fd, numrecs)
 
     def close(self) -> None:
+        """Close the file (both descriptors, even if closing one fails; the first error raised)."""
+        error = None
         for attr in ("direct_fd", "fd"):
-            fd = getattr(self, attr)
+            fd = getattr(self, attr, -1)
             if fd >= 0:
                 setattr(self, attr, -1)
-                os.close(fd)
+                try:
+                    os.close(fd)
+                except OSError as exc:  # a file system that reports a delayed write error here (NFS)
+                    error = error or exc
+        if error is not None:
+            raise error
+
+    def __del__(self) -> None:  # a writer never closed: no descriptor left behind (no library call here)
+        try:
+            self.close()
+        except OSError:
+            pass

@@ -350,6 +350,8 @@ class TrajectoryWriter:
         """
         self._set_exits(exit_time)
         self._check_open()
+        if block.layout is not self._records.layout or not 0 <= block.k <= block.capacity:
+            raise ValueError(f"this block was not made by new_block of the writer of {self.part}, or is overfull")
         if block.j0 != self.n_put:
             raise ValueError(
                 f"this block starts at observation {block.j0}; the next one of {self.part} is {self.n_put}"
@@ -404,9 +406,13 @@ class TrajectoryWriter:
         self._buffer.clear()
         self._buffered = 0
         if self._records is not None:
-            self._records.close()
+            try:
+                self._records.close()
+            except OSError:  # the first error is the one to report
+                pass
         release_after_failure(exc)
-        kept = cut_records(self.part, self.n_written)
+        with NETCDF_LOCK:  # netCDF-C checks the file: a prefetch thread may be reading frames
+            kept = cut_records(self.part, self.n_written)
         _, reason = os_reason(exc, self.part, self.part)
         where = (
             f"the {self.n_written} complete observation(s) written before are kept in {self.part}"
@@ -455,7 +461,10 @@ class TrajectoryWriter:
         if self.closed:
             return self.path if complete else self.part
         self._flush_or_fail()
-        self._records.close()
+        try:
+            self._records.close()
+        except OSError as exc:  # a delayed write error (NFS reports them at close)
+            raise self._failed(exc) from None
         self.closed = True
         if complete:
             import netCDF4

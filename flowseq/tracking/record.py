@@ -198,6 +198,7 @@ class Recorder:
         #: when each particle first left the drag region (NaN: not yet)
         self.exit_time = np.full(n, np.nan)
         self._exits_new = False  # exit_time changed since the last block handed to the file's writer
+        self._exits_noted = 0  # exit times set when the last block was handed over
         self.vtk_writer = VTKSeriesWriter(vtk, force=force) if vtk is not None else None
         self.writer = None
         self._free: queue.Queue | None = None  # the file's blocks not being written
@@ -282,10 +283,14 @@ class Recorder:
         block, self._block = self._block, None
         self._handed += block.k
         exits = None  # unchanged since the last block: not written again (8 MB at 10⁶ particles)
-        if self._exits_new:
+        # an exit time is set once (NaN -> a time): more of them set is the change.  Counted, not only
+        # taken from the steps' tallies, which count a particle's exit under its status code
+        # (one outside the field's window, say, exits uncounted)
+        noted = self.n - int(np.isnan(self.exit_time).sum())
+        if self._exits_new or noted != self._exits_noted:
             exits = block.exits
             np.copyto(exits, self.exit_time)  # the file's exit times: those of the block's last record
-            self._exits_new = False
+            self._exits_new, self._exits_noted = False, noted
         self._background.put(("last" if last else "file", block, exits))
 
     def settle(self) -> None:
