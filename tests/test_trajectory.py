@@ -211,6 +211,30 @@ def test_plot_is_written(tmp_path, drag, particles):
         track(drag, *particles, 2500.0, t_end=0.05, dt=0.01, plot=png)
 
 
+def test_plot_colour_bars_are_as_tall_as_the_plot(tmp_path, drag, particles, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from matplotlib.figure import Figure
+
+    drawn = []
+    real = Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        drawn.append(fig)
+        return real(fig, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    track(drag, *particles, 2500.0, t_end=0.05, dt=0.01, plot=tmp_path / "traj.png")  # radii differ: two bars
+    (fig,) = drawn
+    ax, *bars = fig.axes
+    assert [b.get_ylabel() for b in bars] == ["fluid speed [m/s]", "particle radius [µm]"]
+    box = ax.get_position()  # as drawn: equal aspect shrinks the plot
+    for bar in bars:
+        where = bar.get_position()
+        assert where.y0 == pytest.approx(box.y0, abs=1e-6) and where.height == pytest.approx(box.height, abs=1e-6)
+        assert where.x0 > box.x1  # right of the plot, not over it
+    assert bars[1].get_position().x0 > bars[0].get_position().x1
+
+
 def test_plot_without_matplotlib_says_what_to_install(tmp_path, drag, particles, monkeypatch):
     from flowseq.tracking.plot import plot_trajectories
 
@@ -287,3 +311,24 @@ def test_writer_takes_one_exit_time_per_particle(tmp_path):
         w.append(1.0, pos, pos, exit_time=[0.7, 0.5, np.nan])  # the last exit times given are the file's
     ds = open_trajectories(tmp_path / "t.nc")
     np.testing.assert_array_equal(ds["exit_time"].values, [0.7, 0.5, np.nan])
+
+
+def test_the_installed_sample_comes_before_a_data_samples_folder_here(tmp_path, monkeypatch):
+    import sys
+
+    from flowseq.tracking import demo
+
+    site = tmp_path / "site" / "flowseq" / "tracking"
+    site.mkdir(parents=True)
+    monkeypatch.setattr(demo, "__file__", str(site / "demo.py"))  # an installed package: no sample beside it
+    installed = tmp_path / "prefix" / "share" / "flowseq" / "data_samples"
+    other = tmp_path / "project" / "data_samples"  # another project's folder of that name
+    for folder in (installed, other):
+        folder.mkdir(parents=True)
+        (folder / "vortex.seq").write_text("0 a.nc\n")
+    monkeypatch.setattr(sys, "prefix", str(tmp_path / "prefix"))
+    monkeypatch.delenv("FLOWSEQ_SAMPLE_DIR", raising=False)
+    monkeypatch.chdir(tmp_path / "project")
+    assert demo.sample_dir() == installed
+    (installed / "vortex.seq").unlink()
+    assert demo.sample_dir() == other  # still found there, last

@@ -42,8 +42,10 @@ def sample_dir() -> Path:
     """The folder holding the bundled sample (``vortex.seq``, ``vortex.in``, ...).
 
     Looked for in ``$FLOWSEQ_SAMPLE_DIR``, ``<package>/data_samples``,
-    ``<package>/../data_samples`` (a source checkout), ``./data_samples`` and
-    ``<prefix>/share/flowseq/data_samples``.
+    ``<package>/../data_samples`` (a source checkout),
+    ``<prefix>/share/flowseq/data_samples`` (where ``pip install`` puts it)
+    and, last, ``./data_samples`` (a folder of that name in the current
+    directory, another project's say, does not hide the installed sample).
     """
     import sys
 
@@ -54,8 +56,8 @@ def sample_dir() -> Path:
     candidates += [
         here / "data_samples",
         here.parent / "data_samples",
-        Path.cwd() / "data_samples",
         Path(sys.prefix) / "share" / "flowseq" / "data_samples",
+        Path.cwd() / "data_samples",
     ]
     for c in candidates:
         if (c / "vortex.seq").is_file():

@@ -185,7 +185,7 @@ def _draw_field(fig, ax, drag, box, axes, resolution: int, offset: float | None,
         vel[idx] = drag.fluid_velocity(np.ascontiguousarray(pts[idx]), time=time)
     speed = np.sqrt((vel**2).sum(axis=1)).reshape(A.shape)
     mesh = ax.pcolormesh(A, B, speed, shading="auto", cmap="Blues")
-    fig.colorbar(mesh, ax=ax, label=f"fluid speed [{speed_unit}]", shrink=0.9)
+    fig.colorbar(mesh, cax=_bar_axes(ax), label=f"fluid speed [{speed_unit}]")
     ua, ub = vel[:, ia].reshape(A.shape), vel[:, ib].reshape(A.shape)
     if np.isfinite(ua).any():
         ax.streamplot(
@@ -216,6 +216,19 @@ def _draw_paths(fig, ax, trajectories: xr.Dataset, plane: str, max_trajectories:
     return colour is not None
 
 
+def _bar_axes(ax):
+    """A new colour bar's axes, right of ``ax`` (and of its earlier bars), exactly as tall as ``ax`` is drawn."""
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+    divider = getattr(ax, "_flowseq_bars", None)
+    if divider is None:
+        divider = ax._flowseq_bars = make_axes_locatable(ax)
+        pad = 0.1
+    else:
+        pad = 0.75  # room for the earlier bar's ticks and label [inches]
+    return divider.append_axes("right", size=0.14, pad=pad)
+
+
 def _radius_colours(fig, ax, r: np.ndarray, length: str) -> np.ndarray:
     """One colour per radius, and the radius colour bar (in micro-units of ``length`` when that reads better)."""
     import matplotlib
@@ -227,5 +240,5 @@ def _radius_colours(fig, ax, r: np.ndarray, length: str) -> np.ndarray:
     norm = Normalize(r.min() * scale, r.max() * scale)
     # the top of plasma is pale yellow, invisible on the speed's light blues: use 0..0.85 of it
     shown = matplotlib.colors.ListedColormap(cmap(np.linspace(0.0, 0.85, 256)))
-    fig.colorbar(ScalarMappable(norm=norm, cmap=shown), ax=ax, label=f"particle radius [{unit}]", shrink=0.9)
+    fig.colorbar(ScalarMappable(norm=norm, cmap=shown), cax=_bar_axes(ax), label=f"particle radius [{unit}]")
     return shown(norm(r * scale))
