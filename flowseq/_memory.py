@@ -28,7 +28,7 @@ import mmap
 import numpy as np
 from numpy.typing import DTypeLike
 
-__all__ = ["PREFAULT_MIN_BYTES", "prefaulted"]
+__all__ = ["PREFAULT_MIN_BYTES", "prefaulted", "page_aligned"]
 
 #: arrays smaller than this come from ``np.empty``: below glibc's largest mmap threshold
 #: (32 MiB) the allocator may hand back memory a previous run freed, already in memory
@@ -44,11 +44,33 @@ def prefaulted(shape: int | tuple[int, ...], dtype: DTypeLike = np.float64) -> n
     shape = (int(shape),) if np.ndim(shape) == 0 else tuple(int(k) for k in shape)
     dtype = np.dtype(dtype)
     nbytes = math.prod(shape) * dtype.itemsize
-    flags = getattr(mmap, "MAP_POPULATE", 0)
-    if nbytes < PREFAULT_MIN_BYTES or not flags:
-        return np.empty(shape, dtype)
-    try:
-        buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | flags)
-    except (OSError, OverflowError, ValueError):  # no such mapping here, or not this size: the allocator's way
+    buf = _mapped(nbytes) if nbytes >= PREFAULT_MIN_BYTES else None
+    if buf is None:
         return np.empty(shape, dtype)
     return np.frombuffer(buf, dtype=dtype).reshape(shape)
+
+
+def page_aligned(nbytes: int) -> np.ndarray:
+    """``nbytes`` (rounded up to whole pages) uninitialised bytes starting on a page, faulted in at once.
+
+    For buffers handed to ``O_DIRECT`` writes (:mod:`flowseq.tracking.classic`),
+    whatever their size.  Without ``MAP_POPULATE``, an aligned view of ``np.empty``.
+    """
+    size = -(-max(int(nbytes), 1) // mmap.PAGESIZE) * mmap.PAGESIZE
+    buf = _mapped(size)
+    if buf is not None:
+        return np.frombuffer(buf, dtype=np.uint8)
+    raw = np.empty(size + mmap.PAGESIZE, dtype=np.uint8)
+    skip = -raw.ctypes.data % mmap.PAGESIZE
+    return raw[skip : skip + size]
+
+
+def _mapped(nbytes: int) -> mmap.mmap | None:
+    """A private anonymous mapping of ``nbytes``, faulted in at once (``MAP_POPULATE``); None where there is none."""
+    flags = getattr(mmap, "MAP_POPULATE", 0)
+    if not flags:
+        return None
+    try:
+        return mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | flags)
+    except (OSError, OverflowError, ValueError):  # no such mapping here, or not this size: the allocator's way
+        return None

@@ -1,10 +1,11 @@
-"""The record section of a classic NetCDF file (CDF-1 and CDF-2), written in place beside netCDF-C.
+"""The data of a classic NetCDF file (CDF-1 and CDF-2), written in place beside netCDF-C.
 
-The trajectory file (:class:`flowseq.tracking.outputs.TrajectoryWriter`) is
-made by netCDF-C: dimensions, variables, attributes and the fixed-size
-variables.  Its records (one observation each: ``time`` and a row of every
-per-particle variable) are written here, straight into the file, in the
-layout the NetCDF classic format specification gives
+The header of the trajectory file (:class:`flowseq.tracking.outputs.TrajectoryWriter`)
+is written by netCDF-C: dimensions, variables, attributes (with room to
+grow, :func:`reserve_header`).  Its data (the fixed-size variables, and the
+records: one observation each, ``time`` and a row of every per-particle
+variable) is written here, straight into the file, in the layout the NetCDF
+classic format specification gives
 (https://docs.unidata.ucar.edu/netcdf-c/current/file_format_specifications.html):
 
 - :func:`read_layout` reads from the header where each variable begins;
@@ -46,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._memory import page_aligned
 from ..kernels import step as _ks
 from ..kernels._jit import run
 
@@ -251,18 +253,6 @@ def reserve_header(nc, room: int = HEADER_ROOM) -> bool:
         return False
 
 
-def _page_aligned(nbytes: int) -> np.ndarray:
-    """``nbytes`` uninitialised bytes starting on a page, faulted in at once (in small pages)."""
-    size = -(-max(nbytes, 1) // ALIGN) * ALIGN
-    flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
-    try:
-        return np.frombuffer(mmap.mmap(-1, size, flags=flags), dtype=np.uint8)
-    except (OSError, ValueError, AttributeError):  # no anonymous mapping here: an aligned view of an array
-        raw = np.empty(size + ALIGN, dtype=np.uint8)
-        skip = -raw.ctypes.data % ALIGN
-        return raw[skip : skip + size]
-
-
 class RecordBlock:
     """Up to ``capacity`` consecutive records of a :class:`RecordFile`, as the file holds them.
 
@@ -276,7 +266,7 @@ class RecordBlock:
 
     def __init__(self, layout: Layout, capacity: int, n: int) -> None:
         self.layout, self.capacity, self.n = layout, int(capacity), int(n)
-        self.bytes = _page_aligned(self.capacity * layout.recsize + ALIGN)
+        self.bytes = page_aligned(self.capacity * layout.recsize + ALIGN)
         self.words = self.bytes[: len(self.bytes) // 4 * 4].view(np.uint32)
         self.j0 = 0  # the file's record that is the block's record 0
         self.offset = layout.base  # its byte in the file
@@ -346,7 +336,7 @@ class RecordFile:
     """
 
     def __init__(self, path: str | os.PathLike, names: tuple[str, ...], n: int, direct: bool = True) -> None:
-        self.path, self.n = Path(path), int(n)
+        self.n = int(n)
         self.layout = layout = read_layout(path)
         if tuple(names) != layout.record:
             raise ValueError(f"{path} has the record variables {layout.record}, not {tuple(names)}")

@@ -173,7 +173,7 @@ class FluidStepper:
         return self._exits(x, v, t)
 
     def step(self, x: np.ndarray, v: np.ndarray, t: float, t_next: float):
-        """Step the active particles from ``t`` to ``t_next``; returns ``(x, v, 1)`` (exits not counted)."""
+        """Step the active particles from ``t`` to ``t_next``; returns ``(x, v)``."""
         model, active = self.model, self.active
         w = self.spin
         if active.all():
@@ -188,7 +188,7 @@ class FluidStepper:
                 w = w.copy()
                 w[active] = wa
         self.spin = w
-        return x, self._exits(x, v, t_next), 1
+        return x, self._exits(x, v, t_next)
 
     def _exits(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         """Note ``t`` as the exit time of the particles first seen outside; with ``stop`` stop them."""

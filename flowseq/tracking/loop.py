@@ -254,15 +254,12 @@ def _run(model: Model, rec: Recorder, x, v, times, every: int, stop: bool, callb
     try:
         v = stepper.start(x, v, t0)
         rec.record(t, x, v, spin=getattr(stepper, "spin", None))
-        exits = 0
         for k in range(1, n_steps + 1):
             t_next = t1 if k == n_steps else t0 + k * dt
-            x, v, new_exits = stepper.step(x, v, t, t_next)
-            exits += new_exits
+            x, v = stepper.step(x, v, t, t_next)
             t = t_next
             if _recorded(k, n_steps, every):
-                rec.record(t, x, v, exits_changed=exits > 0, spin=getattr(stepper, "spin", None))
-                exits = 0
+                rec.record(t, x, v, spin=getattr(stepper, "spin", None))
             if callback is not None:
                 rec.settle()  # the callback sees the files as they are after this step
                 xv, vv = x.view(), v.view()
@@ -297,7 +294,8 @@ class _Fused:
     def step(self, x, v, t: float, t_next: float):
         """Step from ``(x, v)``: the new state, in ``x`` and ``v`` themselves unless they were handed out."""
         xo, vo = (np.empty_like(x), np.empty_like(v)) if self.hand_out else (x, v)
-        return xo, vo, self.fused.step(x, v, t, t_next, xo, vo)
+        self.fused.step(x, v, t, t_next, xo, vo)
+        return xo, vo
 
 
 class _Generic:
@@ -322,7 +320,7 @@ class _Generic:
         x, v = _advance(model, x, v, self.active, t, t_next - t)
         if model.region is not None:
             v = _note_exits(model, x, v, t_next, self.exit_time, self.active, self.stop)
-        return x, v, 1  # (exits not counted: the exit times may have changed)
+        return x, v
 
 
 def _advance(model: Model, x, v, active: np.ndarray, t: float, h: float):

@@ -197,8 +197,7 @@ class Recorder:
         components = 9 if self.spin else 6
         #: when each particle first left the drag region (NaN: not yet)
         self.exit_time = np.full(n, np.nan)
-        self._exits_new = False  # exit_time changed since the last block handed to the file's writer
-        self._exits_noted = 0  # exit times set when the last block was handed over
+        self._exits_noted = 0  # exit times set when the last block was handed to the file's writer
         self.vtk_writer = VTKSeriesWriter(vtk, force=force) if vtk is not None else None
         self.writer = None
         self._free: queue.Queue | None = None  # the file's blocks not being written
@@ -245,14 +244,12 @@ class Recorder:
         t: float,
         x: np.ndarray,
         v: np.ndarray,
-        exits_changed: bool = True,
         spin: np.ndarray | None = None,
     ) -> None:
         """Record the state of every particle at ``t`` (copied: the caller may change ``x`` and ``v`` after).
 
-        ``exits_changed=False`` says ``exit_time`` did not change since the
-        last record; ``spin`` is the angular velocities ``(N, 3)`` (copied
-        too), needed when the recorder records the spin.
+        ``spin`` is the angular velocities ``(N, 3)`` (copied too), needed
+        when the recorder records the spin.
         """
         if self.spin and spin is None:
             raise ValueError("this run records the spin: Recorder.record needs spin=")
@@ -268,11 +265,11 @@ class Recorder:
         block.k = j + 1
         if self._background is None:
             return
-        self._exits_new |= exits_changed
         if self.vtk_writer is not None:
             self._background.put(("vtk", block, j))
-        if self.writer is not None and (block.full or self._handed + block.k == self._n_records):
-            self._hand_over(last=self._handed + block.k == self._n_records)
+        last = self.writer is not None and self._handed + block.k == self._n_records
+        if self.writer is not None and (block.full or last):
+            self._hand_over(last=last)
 
     def _check_writer(self) -> None:
         if self._background is not None:
@@ -283,14 +280,14 @@ class Recorder:
         block, self._block = self._block, None
         self._handed += block.k
         exits = None  # unchanged since the last block: not written again (8 MB at 10⁶ particles)
-        # an exit time is set once (NaN -> a time): more of them set is the change.  Counted, not only
-        # taken from the steps' tallies, which count a particle's exit under its status code
-        # (one outside the field's window, say, exits uncounted)
+        # an exit time is set once (NaN -> a time): more of them set is the change.  Counted here, not
+        # taken from the steps, whose tallies count a particle's exit under its status code (one
+        # outside the field's window, say, exits uncounted)
         noted = self.n - int(np.isnan(self.exit_time).sum())
-        if self._exits_new or noted != self._exits_noted:
+        if noted != self._exits_noted:
             exits = block.exits
             np.copyto(exits, self.exit_time)  # the file's exit times: those of the block's last record
-            self._exits_new, self._exits_noted = False, noted
+            self._exits_noted = noted
         self._background.put(("last" if last else "file", block, exits))
 
     def settle(self) -> None:
