@@ -18,6 +18,12 @@ from flowseq.tracking.outputs import TrajectoryWriter, open_trajectories
 NAMES = ("time", "x", "y", "z", "vx", "vy", "vz")
 
 
+@pytest.fixture
+def direct_from_the_start(monkeypatch):
+    """``O_DIRECT`` from the file's first page on (not past netCDF-C's first read): small files use it too."""
+    monkeypatch.setattr(classic, "OPEN_READ", 0)
+
+
 def _states(n: int, k: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     return np.cumsum(rng.uniform(0.1, 1.0, k)), rng.standard_normal((k, n, 3)), rng.standard_normal((k, n, 3))
@@ -50,7 +56,7 @@ def _check_file(path, times, x, v) -> None:
 
 @pytest.mark.parametrize("n", [1, 3, 85, 1000, 20_000])
 @pytest.mark.parametrize("direct", [True, False])
-def test_blocks_of_any_size_land_where_netcdf_c_reads_them(tmp_path, n, direct):
+def test_blocks_of_any_size_land_where_netcdf_c_reads_them(direct_from_the_start, tmp_path, n, direct):
     # records of 8 + 48 n bytes: blocks begin and end anywhere within a page, or span many pages
     k = 9
     times, x, v = _states(n, k)
@@ -64,7 +70,7 @@ def test_blocks_of_any_size_land_where_netcdf_c_reads_them(tmp_path, n, direct):
     _check_file(w.close(), times, x, v)
 
 
-def test_direct_writes_leave_the_fixed_variables_and_the_neighbouring_records_alone(tmp_path):
+def test_direct_writes_leave_the_fixed_variables_and_the_neighbouring_records_alone(direct_from_the_start, tmp_path):
     n = 2000  # 96 008-byte records: the whole pages of each block go with O_DIRECT where the disk takes it
     times, x, v = _states(n, 6)
     exits = np.where(np.arange(n) % 3 == 0, 0.5, np.nan)
@@ -82,7 +88,9 @@ def test_direct_writes_leave_the_fixed_variables_and_the_neighbouring_records_al
         assert nc.getncattr("flowseq_complete") == 1
 
 
-def test_a_file_system_refusing_direct_writes_gets_them_through_the_page_cache(tmp_path, monkeypatch):
+def test_a_file_system_refusing_direct_writes_gets_them_through_the_page_cache(
+    direct_from_the_start, tmp_path, monkeypatch
+):
     n = 5000
     times, x, v = _states(n, 3)
     w = TrajectoryWriter(tmp_path / "t.nc", n)
@@ -110,9 +118,9 @@ def test_store_kernel_writes_the_bytes_of_big_endian_float64():
     values[:6, 0] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, np.finfo(float).max]
     for count in (n, 100):
         part = values[:count]
-        words = np.zeros(1 + 6 * count, dtype=np.uint32)  # one word ahead: the values start 4 bytes in
-        run(_ks.store_be, count, part.view(np.uint64), words, 1, 2 * count)
-        got = words.view(np.uint8)[4:].tobytes()
+        words = np.zeros(1 + 3 * count, dtype=np.uint64)  # one word ahead: the values start 8 bytes in
+        run(_ks.store_be, count, part.view(np.uint64), words, 1, count)
+        got = words.view(np.uint8)[8:].tobytes()
         assert got == part.T.astype(">f8").tobytes()
 
 
@@ -123,6 +131,28 @@ def test_the_numpy_path_writes_the_same_bytes_as_the_kernel(tmp_path, monkeypatc
     w = TrajectoryWriter(tmp_path / "t.nc", n)
     _append(w, w.new_block(2), 0, 2, times, x, v)
     _check_file(w.close(), times, x, v)
+
+
+def test_rows_four_bytes_off_an_eight_byte_boundary_are_stored_right(monkeypatch):
+    # netCDF-C alone aligns variables to 4 bytes: the 8-byte kernel cannot take such rows, numpy does
+    n = 50
+    begins = {"time": 4 * 1025}  # 4 bytes past a multiple of 8
+    for i, name in enumerate(NAMES[1:]):
+        begins[name] = begins["time"] + 8 + 8 * n * i
+    layout = classic.Layout(begins, NAMES, {"time": 8} | {m: 8 * n for m in NAMES[1:]}, 8 + 48 * n, 0)
+    calls = []
+    monkeypatch.setattr(classic, "run", lambda *a: calls.append(a))  # the kernel, which must not be called
+    _, x, v = _states(n, 2)
+    block = classic.RecordBlock(layout, 2, n)
+    for j in range(2):
+        block.start(0)
+        _fill(block, j, 0.5 * j, x[j], v[j])
+    assert block.lead % 8 == 4 and not calls
+    for j in range(2):
+        for c, name in enumerate("xyz"):
+            np.testing.assert_array_equal(block.column(j, name), x[j, :, c])
+            np.testing.assert_array_equal(block.column(j, "v" + name), v[j, :, c])
+        assert block.column(j, "time")[0] == 0.5 * j
 
 
 def test_the_header_has_room_and_the_data_begins_on_a_page(tmp_path):
@@ -263,3 +293,50 @@ def test_reserve_header_gives_up_quietly_on_other_netcdf4_internals(tmp_path, mo
         nc.createDimension("a", 2)
         nc.createVariable("v", "f8", ("a",))
         assert classic.reserve_header(nc) is False
+
+
+def test_a_global_integer_is_rewritten_in_place(tmp_path):
+    path = tmp_path / "a.nc"
+    with netCDF4.Dataset(path, "w", format="NETCDF3_64BIT_OFFSET") as nc:
+        nc.createDimension("obs", None)
+        nc.createDimension("trajectory", 2)
+        nc.createVariable("time", "f8", ("obs",))
+        nc.createVariable("x", "f8", ("obs", "trajectory"))
+        nc.setncatts({"title": "odd length", "flag": np.int32(7), "pair": np.int32([1, 2]), "after": "kept"})
+    records = classic.RecordFile(path, ("time", "x"), 2)
+    size = os.path.getsize(path)
+    records.set_global_int("flag", -3)
+    for name in ("title", "pair", "missing"):
+        with pytest.raises(ValueError, match=f"no global attribute '{name}' holding one 32-bit integer"):
+            records.set_global_int(name, 1)
+    records.close()
+    assert os.path.getsize(path) == size
+    with netCDF4.Dataset(path) as nc:
+        assert nc.flag == -3 and list(nc.pair) == [1, 2] and nc.title == "odd length" and nc.after == "kept"
+
+
+def test_the_pages_netcdf_c_reads_at_open_go_through_the_page_cache(tmp_path, monkeypatch):
+    # netCDF-C reads the first 4 MiB and a word at every power of two when it opens a file:
+    # those pages are written where that read finds them, every other whole page with O_DIRECT
+    n = 20_000  # records of 960 008 bytes: 12 of them span 11.5 MB
+    times, x, v = _states(n, 12)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, flush_every=100)
+    direct_fd = w._records.direct_fd
+    if direct_fd < 0:
+        pytest.skip("this file system refuses O_DIRECT")
+    direct, real = [], os.pwrite
+
+    def spy(fd, data, offset):
+        if fd == direct_fd:
+            direct.append((offset, offset + len(data)))
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", spy)
+    block = w.new_block(3)
+    for j0 in range(0, 12, 3):
+        _append(w, block, j0, 3, times, x, v)
+    _check_file(w.close(), times, x, v)
+    assert sum(b - a for a, b in direct) > 6 * 2**20  # most of it
+    for a, b in direct:
+        assert a >= classic.OPEN_READ and a % ALIGN == 0 and b % ALIGN == 0
+        assert not any(a <= 2**k < b for k in range(12, 40)), (a, b)

@@ -169,3 +169,43 @@ def test_blocks_smaller_than_flush_every_still_sync_every_flush_every(tmp_path, 
     track(_drag(), x0, None, rad, 2500.0, t_end=0.1, dt=0.01, output=out, flush_every=4, callback=peek)
     # after step k, states 0..k are written; another process sees the synced ones, 4 at a time
     assert seen == {k: 4 * ((k + 1) // 4) for k in range(1, 11)}
+
+
+@pytest.mark.parametrize("slow", [False, True])
+def test_a_second_block_is_made_only_while_the_writer_holds_the_first(tmp_path, monkeypatch, slow):
+    import threading
+
+    from flowseq.tracking import record
+
+    n, k = 40, 6
+    made, release = [], threading.Event()
+    real_new, real_write = TrajectoryWriter.new_block, RecordFile.write
+
+    def new_block(self, capacity):
+        made.append(capacity)
+        return real_new(self, capacity)
+
+    def write(self, block, direct=True):
+        if slow:
+            release.wait(5)  # the writer holds the block until the stepping has asked for another
+        real_write(self, block, direct)
+
+    monkeypatch.setattr(TrajectoryWriter, "new_block", new_block)
+    monkeypatch.setattr(RecordFile, "write", write)
+    rec = record.Recorder(
+        tmp_path / "t.nc", None, np.ones(n), np.ones(n), n_records=k, force=False, flush_every=1,
+        units=("m", "s"), attrs={},
+    )  # fmt: skip
+    rng = np.random.default_rng(2)
+    x, v = rng.standard_normal((k, n, 3)), rng.standard_normal((k, n, 3))
+    for j in range(k):
+        rec.record(0.1 * j, x[j], v[j])
+        if slow and j == 1:
+            release.set()  # the second record is in a block of its own: the first was held
+        if not slow:
+            rec.settle()  # the writer is done with each block before the next record
+    ds = rec.finish()
+    assert len(made) == (2 if slow else 1) and made[0] == 1  # flush_every=1: blocks of one record
+    np.testing.assert_array_equal(ds["x"].values, x[:, :, 0].T)
+    np.testing.assert_array_equal(ds["vz"].values, v[:, :, 2].T)
+    ds.close()

@@ -332,3 +332,36 @@ def test_the_installed_sample_comes_before_a_data_samples_folder_here(tmp_path, 
     assert demo.sample_dir() == installed
     (installed / "vortex.seq").unlink()
     assert demo.sample_dir() == other  # still found there, last
+
+
+def test_open_trajectories_indexes_the_file_as_netcdf_c_reads_it_transposed(tmp_path):
+    rng = np.random.default_rng(11)
+    n, k = 23, 5
+    x, v = rng.standard_normal((k, n, 3)), rng.standard_normal((k, n, 3))
+    with TrajectoryWriter(tmp_path / "t.nc", n) as w:
+        for j in range(k):
+            w.append(0.1 * j, x[j], v[j])
+    import netCDF4
+
+    with netCDF4.Dataset(tmp_path / "t.nc") as nc:
+        file = {name: np.asarray(nc[name][:]).T for name in ("x", "vy")}  # (obs, trajectory) on disk
+    ds = open_trajectories(tmp_path / "t.nc")
+    assert ds["x"].dims == ("trajectory", "obs") and ds["x"].shape == (n, k)
+    keys = [
+        {},
+        {"trajectory": 4},
+        {"obs": -1},
+        {"trajectory": slice(20, 2, -3), "obs": [4, 0, 2]},
+        {"trajectory": [0, 22, 5], "obs": slice(1, None)},
+        {"trajectory": -2, "obs": 3},
+    ]
+    for name in ("x", "vy"):
+        for key in keys:
+            want = file[name][tuple(key.get(d, slice(None)) for d in ("trajectory", "obs"))]
+            np.testing.assert_array_equal(ds[name].isel(key).values, want)
+    np.testing.assert_array_equal(ds["x"].values[:, 2], x[2, :, 0])  # and the states given
+    chunked = open_trajectories(tmp_path / "t.nc", chunks={})  # dask: transposed by dask
+    assert chunked["vy"].chunks is not None
+    xr.testing.assert_identical(chunked.load(), ds.load())
+    ds.close()
+    chunked.close()

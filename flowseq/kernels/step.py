@@ -253,7 +253,6 @@ def store(x, v, states, j):
 
 
 _U = np.uint64
-_LOW = _U(0xFFFFFFFF)
 
 
 @njit(**JIT)
@@ -267,22 +266,20 @@ def _swap64(b):
 def _store_be(bits, words, first, stride):
     """Columns ``c`` of ``bits`` (float64 values as uint64, ``(N, 3)``) as big-endian float64 into ``words``.
 
-    Value ``i`` of column ``c`` becomes the two uint32 words from
-    ``first + c * stride + 2 * i`` on, which hold the bytes of a big-endian
-    float64 on a little-endian machine (the only kind this kernel is for;
-    the words need only 4-byte alignment).  Parallel over blocks of
-    particles (:func:`~flowseq.kernels._jit.run`): unlike :func:`store`, it
-    runs between the step's parallel passes, in the threads they keep
-    ready, and takes half the time of the serial twin at 10⁶ particles.
+    Value ``i`` of column ``c`` becomes the uint64 word ``first + c * stride
+    + i``, which holds the bytes of a big-endian float64 on a little-endian
+    machine (the only kind this kernel is for).  One 8-byte store per value:
+    twice as fast as two 4-byte ones at 10⁶ particles (4.2 against 8.2 ms a
+    record), so the words must be 8-byte aligned (the caller takes another
+    way otherwise).  Parallel over blocks of particles
+    (:func:`~flowseq.kernels._jit.run`): unlike :func:`store`, it runs
+    between the step's parallel passes, in the threads they keep ready.
     """
     n = bits.shape[0]
     for b in prange((n + BLOCK_SIZE - 1) // BLOCK_SIZE):
         for i in range(b * BLOCK_SIZE, min(n, (b + 1) * BLOCK_SIZE)):
-            p = first + 2 * i
             for c in range(3):
-                s = _swap64(bits[i, c])
-                words[p + c * stride] = s & _LOW
-                words[p + c * stride + 1] = s >> _U(32)
+                words[first + c * stride + i] = _swap64(bits[i, c])
 
 
 store_be = twins(_store_be)

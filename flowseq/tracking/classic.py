@@ -42,7 +42,7 @@ import mmap
 import os
 import struct
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +56,7 @@ __all__ = ["Layout", "read_layout", "reserve_header", "RecordBlock", "RecordFile
 #: bytes of each classic nc_type (NC_BYTE, NC_CHAR, NC_SHORT, NC_INT, NC_FLOAT, NC_DOUBLE)
 _TYPE_SIZE = {1: 1, 2: 1, 3: 2, 4: 4, 5: 4, 6: 8}
 _NC_DIMENSION, _NC_VARIABLE, _NC_ATTRIBUTE = 0x0A, 0x0B, 0x0C
+_NC_INT = 4
 #: where the record count is: after the 4-byte magic number, 4 bytes big-endian (CDF-1 and CDF-2)
 NUMRECS_OFFSET = 4
 #: the alignment of ``O_DIRECT`` writes (file offset, length and memory) [bytes]: a page, which
@@ -65,6 +66,34 @@ ALIGN = mmap.PAGESIZE
 #: backs a large write with large page-cache folios; on the development VM a new large folio
 #: costs 2-4 ms per MB, against 0.2 ms per MB in pieces of 1 MB and less
 PIECE_BYTES = 256 * 2**10
+#: the bytes at the start of a classic file that netCDF-C reads whenever it opens it (one read of its
+#: default buffer, 4 MiB): written through the page cache (:func:`_direct_ranges`), where that read
+#: finds them.  A page written with ``O_DIRECT`` is not in the page cache: the first open of the
+#: file read it from the disk (1.5-2.5 ms a read on the development VM)
+OPEN_READ = 4 * 2**20
+
+
+def _direct_ranges(start: int, end: int) -> list[tuple[int, int]]:
+    """The runs of whole pages of the bytes ``start .. end`` to write with ``O_DIRECT``.
+
+    The rest goes through the page cache: the partial pages at both ends,
+    the first :data:`OPEN_READ` bytes of the file, and every page at a power
+    of two (netCDF-C reads a word there whenever it opens a file, looking for
+    an HDF5 signature): where an open finds them in memory.
+    """
+    a, b = -(-max(start, OPEN_READ) // ALIGN) * ALIGN, end // ALIGN * ALIGN
+    ranges = []
+    probe = 1 << max(a - 1, 1).bit_length()  # the first power of two from a on
+    while a < b:
+        if probe < a + ALIGN:  # a itself (a power of two)
+            a, probe = a + ALIGN, 2 * probe
+            continue
+        stop = min(b, probe)
+        ranges.append((a, stop))
+        a = stop
+    return ranges
+
+
 #: the store kernel writes big-endian values on a little-endian machine (elsewhere numpy does)
 _KERNEL = sys.byteorder == "little"
 
@@ -77,7 +106,8 @@ class Layout:
     first record); ``record`` lists the record variables in file order,
     ``sizes`` their bytes in one record, and ``recsize`` is the bytes of one
     record (all of them); ``numrecs`` the record count when the header was
-    read.
+    read.  ``attributes`` maps each global attribute to ``(nc_type, count,
+    offset)``: its type code, number of values, and where the values are.
     """
 
     begins: dict[str, int]
@@ -85,6 +115,7 @@ class Layout:
     sizes: dict[str, int]
     recsize: int
     numrecs: int
+    attributes: dict[str, tuple[int, int, int]] = field(default_factory=dict)
 
     @property
     def base(self) -> int:
@@ -121,16 +152,19 @@ class _Header:
         self.take(-n % 4)
         return text
 
-    def attributes(self) -> None:
-        """Skip an attribute list (absent, or NC_ATTRIBUTE and its entries)."""
+    def attributes(self) -> dict[str, tuple[int, int, int]]:
+        """Read past an attribute list (absent, or NC_ATTRIBUTE and its entries): ``{name: (nc_type, count, offset)}``."""
         tag, count = self.u32(), self.u32()
         if tag not in (0, _NC_ATTRIBUTE):
             raise ValueError(f"{self.path}: not a classic NetCDF attribute list (tag {tag:#x} at byte {self.pos - 8})")
+        found = {}
         for _ in range(count):
-            self.name()
+            name = self.name()
             nc_type, nelems = self.u32(), self.u32()
+            found[name] = (nc_type, nelems, self.pos)
             size = nelems * _TYPE_SIZE[nc_type]
             self.take(size + (-size % 4))
+        return found
 
 
 def read_layout(path: str | os.PathLike) -> Layout:
@@ -169,7 +203,7 @@ def _parse(head: _Header, path: Path) -> Layout:
     for _ in range(count):
         head.name()
         lengths.append(head.u32())  # 0: the record dimension
-    head.attributes()
+    attributes = head.attributes()
     tag, count = head.u32(), head.u32()
     if tag not in (0, _NC_VARIABLE):
         raise ValueError(f"{path}: not a classic NetCDF variable list (tag {tag:#x})")
@@ -186,7 +220,7 @@ def _parse(head: _Header, path: Path) -> Layout:
             record.append((name, vsize))
     # a lone record variable is not padded to 4 bytes; flowseq's are float64 rows, padded or not alike
     recsize = sum(vsize for _, vsize in record)
-    return Layout(begins, tuple(name for name, _ in record), dict(record), recsize, numrecs)
+    return Layout(begins, tuple(name for name, _ in record), dict(record), recsize, numrecs, attributes)
 
 
 def _write_all(fd: int, data: memoryview, offset: int, piece: int = PIECE_BYTES) -> None:
@@ -267,7 +301,7 @@ class RecordBlock:
     def __init__(self, layout: Layout, capacity: int, n: int) -> None:
         self.layout, self.capacity, self.n = layout, int(capacity), int(n)
         self.bytes = page_aligned(self.capacity * layout.recsize + ALIGN)
-        self.words = self.bytes[: len(self.bytes) // 4 * 4].view(np.uint32)
+        self.words = self.bytes[: len(self.bytes) // 8 * 8].view(np.uint64)  # page-aligned: 8-byte words
         self.j0 = 0  # the file's record that is the block's record 0
         self.offset = layout.base  # its byte in the file
         self.lead = self.offset % ALIGN  # and in the buffer
@@ -297,9 +331,9 @@ class RecordBlock:
         if values.shape != (self.n, 3):
             raise ValueError(f"a record takes ({self.n}, 3) values, got {values.shape}")
         i = self._byte(j, first)
-        if _KERNEL:  # the file's rows of one record are side by side (RecordFile checks), 2 words per value
-            run(_ks.store_be, self.n, values.view(np.uint64), self.words, i // 4, 2 * self.n)
-        else:
+        if _KERNEL and i % 8 == 0:  # the file's rows of one record are side by side (RecordFile checks)
+            run(_ks.store_be, self.n, values.view(np.uint64), self.words, i // 8, self.n)
+        else:  # a big-endian machine, or rows 4 bytes off 8 (a header netCDF-C laid out alone)
             np.ndarray((3, self.n), dtype=">f8", buffer=self.bytes, offset=i)[...] = values.T
 
     def column(self, j: int, name: str) -> np.ndarray:
@@ -369,25 +403,29 @@ class RecordFile:
         start, end = block.offset, block.offset + block.k * self.layout.recsize
         origin = start - block.lead  # the file's byte at the buffer's byte 0
         data = memoryview(block.bytes)
-        # the whole pages between the first and last partial ones: O_DIRECT
-        a, b = -(-start // ALIGN) * ALIGN, end // ALIGN * ALIGN
-        if not direct or self.direct_fd < 0 or b <= a:
-            a = b = end
-        _write_all(self.fd, data[start - origin : a - origin], start)
-        while a < b:
+        pos = start  # written up to here
+        if direct and self.direct_fd >= 0:
+            for a, b in _direct_ranges(start, end):
+                _write_all(self.fd, data[pos - origin : a - origin], pos)
+                pos = self._write_direct(data, origin, a, b)
+        _write_all(self.fd, data[pos - origin : end - origin], pos)
+
+    def _write_direct(self, data: memoryview, origin: int, a: int, b: int) -> int:
+        """Write the whole pages ``a .. b`` with ``O_DIRECT``; returns where it stopped (``b``, or less if refused)."""
+        while a < b and self.direct_fd >= 0:
             try:
                 done = os.pwrite(self.direct_fd, data[a - origin : b - origin], a)
             except OSError as exc:
                 if exc.errno != errno.EINVAL:
                     raise
-                done = 0  # this file system refuses this alignment after all: the page cache from now on
+                # this file system refuses this alignment after all: the page cache from now on
                 os.close(self.direct_fd)
                 self.direct_fd = -1
-            if done % ALIGN or done == 0:  # a partial page written, or nothing: the rest through the page cache
-                _write_all(self.fd, data[a + done - origin : b - origin], a + done)
                 break
+            if done % ALIGN or done == 0:  # a partial page written, or nothing: the rest through the page cache
+                return a + done
             a += done
-        _write_all(self.fd, data[b - origin : end - origin], b)
+        return a
 
     def write_columns(self, j0: int, columns: list[np.ndarray]) -> None:
         """Write records ``j0 .. j0 + k - 1``: ``columns[i]`` is record variable ``i``, ``(k,)`` or ``(k, n)``."""
@@ -411,6 +449,13 @@ class RecordFile:
     def commit(self, numrecs: int) -> None:
         """Count ``numrecs`` records in the header (after they are written)."""
         set_numrecs(self.fd, numrecs)
+
+    def set_global_int(self, name: str, value: int) -> None:
+        """Rewrite the value of the global attribute ``name``, one NC_INT, in place (the header keeps its size)."""
+        nc_type, count, offset = self.layout.attributes.get(name, (0, 0, 0))
+        if (nc_type, count) != (_NC_INT, 1):
+            raise ValueError(f"the file has no global attribute {name!r} holding one 32-bit integer")
+        _write_all(self.fd, memoryview(int(value).to_bytes(4, "big", signed=True)), offset)
 
     def close(self) -> None:
         """Close the file (both descriptors, even if closing one fails; the first error raised)."""

@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike
+from xarray.backends import BackendArray
+from xarray.core import indexing
 
 from ..errors import OutputExistsError, WriteError
 from ..io._atomic import check_writable, close_netcdf, os_reason, release_after_failure, write_error
@@ -462,27 +464,12 @@ class TrajectoryWriter:
             return self.path if complete else self.part
         self._flush_or_fail()
         try:
+            if complete:  # after every record it counts; four bytes of the header, rewritten in place
+                self._records.set_global_int("flowseq_complete", 1)
             self._records.close()
         except OSError as exc:  # a delayed write error (NFS reports them at close)
             raise self._failed(exc) from None
         self.closed = True
-        if complete:
-            import netCDF4
-
-            with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
-                try:
-                    nc = netCDF4.Dataset(self.part, "a")
-                except (OSError, RuntimeError) as exc:
-                    raise self._failed(exc) from None
-                try:
-                    # a same-size attribute value: the header does not grow, no data moves
-                    nc.setncattr("flowseq_complete", np.int32(1))
-                except (OSError, RuntimeError) as exc:
-                    close_netcdf(nc, after_failure=True)
-                    raise self._failed(exc) from None
-                failed = close_netcdf(nc)
-            if failed is not None:
-                raise self._failed(failed) from None
         if not complete:
             return self.part
         if self.path.exists() and not self.force:
@@ -573,14 +560,50 @@ def trajectory_dataset(
     return xr.decode_cf(raw, decode_times=False)  # times stay float seconds since the start
 
 
+class _Swapped(BackendArray):
+    """A lazily read ``(obs, trajectory)`` variable of the file, seen as ``(trajectory, obs)``.
+
+    Indexed as xarray indexes a backend's arrays (outer indexing); the key
+    is swapped, the file's variable read with it, and the result is the
+    transposed view of what it gives.  ``Dataset.transpose`` on the lazily
+    opened file instead turns every variable into a vectorized index (an
+    index array as long as the variable, per dimension): 9 ms to open the
+    file of 10⁶ particles, and reading a variable becomes a gather over all
+    of it (75 ms against 14 for ``x`` of 10⁶ particles, 3 observations).
+    """
+
+    def __init__(self, variable: xr.Variable) -> None:
+        self._variable = variable
+        self.shape = variable.shape[::-1]
+        self.dtype = variable.dtype
+
+    def __getitem__(self, key):
+        return indexing.explicit_indexing_adapter(key, self.shape, indexing.IndexingSupport.OUTER, self._get)
+
+    def _get(self, key: tuple) -> np.ndarray:
+        return np.asarray(self._variable[key[::-1]].values).T
+
+
 def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """Open a trajectory file written by :func:`flowseq.track`, variables as ``(trajectory, obs)``.
 
     Works on a finished file and on the ``.part`` file of an interrupted or
     running run (it then holds the observations up to the last sync).
     Extra keywords go to :func:`xarray.open_dataset`; times stay float
-    seconds (``decode_times=False``) unless told otherwise.
+    seconds (``decode_times=False``) unless told otherwise.  Nothing is
+    read but the header and the coordinates ``trajectory`` and ``time``;
+    a variable is read when its values are asked for (or with dask, when
+    ``chunks`` is given).
     """
     kwargs.setdefault("decode_times", False)
     ds = xr.open_dataset(path, engine="netcdf4", **kwargs)
+    swapped = {
+        name: xr.Variable(
+            var.dims[::-1], indexing.LazilyIndexedArray(_Swapped(var)), var.attrs, var.encoding, fastpath=True
+        )
+        for name, var in ds.variables.items()
+        if var.dims == ("obs", "trajectory") and var.chunks is None  # dask arrays transpose lazily as they are
+    }
+    ds = ds.assign_coords({k: v for k, v in swapped.items() if k in ds.coords})
+    ds = ds.assign({k: v for k, v in swapped.items() if k not in ds.coords})
     return ds.transpose("trajectory", "obs", ...)

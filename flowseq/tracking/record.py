@@ -15,8 +15,9 @@ with no copy at the end.  To a file, each state is copied (by
 (:class:`flowseq.tracking.classic.RecordBlock`: big-endian records of a few
 MiB, a divisor of ``flush_every`` of them), and each full block goes to one
 writer thread (:class:`_Background`) that writes it with one pass, its whole
-pages with ``O_DIRECT``, while the stepping fills the other block (the
-file is synced every ``flush_every`` records; the run's last block goes
+pages with ``O_DIRECT``, while the stepping fills another block (a second
+one is made only if the first is still being written when the stepping
+needs it; the file is synced every ``flush_every`` records; the run's last block goes
 through the page cache, the faster way once the stepping is over).  The
 writer's first error is raised in the stepping thread at the next record
 (or at the end).  VTK files are written by the same thread, one per
@@ -36,6 +37,7 @@ import numpy as np
 import xarray as xr
 
 from .._memory import prefaulted
+from ..errors import WriteError
 from ..kernels import step as _ks
 from .classic import RecordBlock
 from .outputs import TrajectoryWriter, check_trajectory_target, open_trajectories, trajectory_dataset
@@ -45,7 +47,9 @@ __all__ = ["check_outputs", "Recorder"]
 
 #: records waiting for the writer thread at most
 _QUEUE_SIZE = 4
-#: blocks of records a trajectory file is written from: one filled by the stepping, one written
+#: blocks of records a trajectory file is written from at most: one filled by the stepping, one written.
+#: The second is made only when the stepping would wait for the first (a block is a record or more:
+#: 48 MB at 10⁶ particles, 14 ms to map and fault in, where the writer is done long before the next step)
 _FILE_BLOCKS = 2
 #: the largest block of records handed to the file's writer [bytes] (a block holds one record at least)
 _BLOCK_BYTES = 4 * 2**20
@@ -215,9 +219,8 @@ class Recorder:
                 spin=self.spin,
             )
             self._free = queue.Queue()
-            size = min(_block_size(self.writer.flush_every, n, components), n_records)
-            for _ in range(_FILE_BLOCKS):
-                self._free.put(_FileBlock(self.writer.new_block(size), n))
+            self._block_records = min(_block_size(self.writer.flush_every, n, components), n_records)
+            self._made = 0  # blocks made so far
             self._block: _Block | _FileBlock | None = None
             self._handed = 0  # records handed to the writer thread
             self._n_records = n_records
@@ -256,7 +259,7 @@ class Recorder:
         block = self._block
         if block is None:  # the next of the file's blocks, placed after the records handed over
             self._check_writer()
-            block = self._block = self._free.get()
+            block = self._block = self._next_block()
             block.records.start(self._handed)
         if block.full:
             raise RuntimeError("flowseq.track recorded more states than it announced")
@@ -271,6 +274,21 @@ class Recorder:
         if self.writer is not None and (block.full or last):
             self._hand_over(last=last)
 
+    def _next_block(self) -> _FileBlock:
+        """A free block of the file's: one written already, or a new one while the writer has them all."""
+        try:
+            return self._free.get_nowait()
+        except queue.Empty:
+            if self._made < _FILE_BLOCKS:
+                try:
+                    records = self.writer.new_block(self._block_records)
+                except WriteError:  # the writer thread's failed write closed the file: raise its error
+                    self._background.settle()
+                    raise
+                self._made += 1
+                return _FileBlock(records, self.n)
+        return self._free.get()
+
     def _check_writer(self) -> None:
         if self._background is not None:
             self._background.check()
@@ -283,7 +301,7 @@ class Recorder:
         # an exit time is set once (NaN -> a time): more of them set is the change.  Counted here, not
         # taken from the steps, whose tallies count a particle's exit under its status code (one
         # outside the field's window, say, exits uncounted)
-        noted = self.n - int(np.isnan(self.exit_time).sum())
+        noted = self.n - int(np.count_nonzero(np.isnan(self.exit_time)))
         if noted != self._exits_noted:
             exits = block.exits
             np.copyto(exits, self.exit_time)  # the file's exit times: those of the block's last record
