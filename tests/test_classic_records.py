@@ -340,3 +340,84 @@ def test_the_pages_netcdf_c_reads_at_open_go_through_the_page_cache(tmp_path, mo
     for a, b in direct:
         assert a >= classic.OPEN_READ and a % ALIGN == 0 and b % ALIGN == 0
         assert not any(a <= 2**k < b for k in range(12, 40)), (a, b)
+
+
+def test_a_close_that_fails_leaves_the_file_marked_incomplete(tmp_path, monkeypatch):
+    # the flag is set just before the descriptors close; a delayed write error there (NFS reports
+    # them at close) must leave the .part file saying it is not complete
+    from flowseq.errors import WriteError
+
+    n = 40
+    times, x, v = _states(n, 3)
+    w = TrajectoryWriter(tmp_path / "t.nc", n)
+    for j in range(3):
+        w.append(times[j], x[j], v[j])
+    real = classic.RecordFile.close
+
+    def failing(self):
+        real(self)
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(classic.RecordFile, "close", failing)
+    with pytest.raises(WriteError, match=r"t\.nc\.part failed: input/output error; the 3 complete observation"):
+        w.close()
+    assert not (tmp_path / "t.nc").exists()
+    with netCDF4.Dataset(tmp_path / "t.nc.part") as nc:
+        assert nc.getncattr("flowseq_complete") == 0 and nc.dimensions["obs"].size == 3
+
+
+def _reference_ranges(start: int, end: int, align: int, open_read: int) -> list[tuple[int, int]]:
+    """Page by page: whole pages of start..end past open_read holding no power of two, joined into runs."""
+    runs: list[list[int]] = []
+    for page in range(-(-max(start, open_read) // align), end // align):
+        lo, hi = page * align, (page + 1) * align
+        if any(lo <= 2**k < hi for k in range(hi.bit_length() + 1)) or lo == 0:
+            continue
+        if runs and runs[-1][1] == lo:
+            runs[-1][1] = hi
+        else:
+            runs.append([lo, hi])
+    return [tuple(r) for r in runs]
+
+
+@pytest.mark.parametrize("align, open_read", [(512, 0), (512, 5000), (4096, 3 * 4096)])
+def test_direct_ranges_are_the_whole_pages_netcdf_c_does_not_read_at_open(monkeypatch, align, open_read):
+    monkeypatch.setattr(classic, "ALIGN", align)
+    monkeypatch.setattr(classic, "OPEN_READ", open_read)
+    rng = np.random.default_rng(8)
+    cases = [(0, 2**16), (0, 0), (align - 1, align + 1), (2**14 - 3, 2**14 + 3 * align)]
+    for _ in range(400):
+        k = int(rng.integers(9, 18))
+        start = max(0, 2**k + int(rng.integers(-3 * align, 3 * align)))
+        cases.append((start, start + int(rng.integers(0, 2 ** (k + 1)))))
+    for start, end in cases:
+        assert classic._direct_ranges(start, end) == _reference_ranges(start, end, align, open_read), (start, end)
+
+
+@pytest.mark.parametrize("short", ["pages", "bytes", "nothing"])
+def test_short_direct_writes_are_completed(direct_from_the_start, tmp_path, monkeypatch, short):
+    # a direct write may write less than asked: whole pages (continued directly), part of a page or
+    # nothing (the rest through the page cache); every byte still lands once
+    n = 3000
+    times, x, v = _states(n, 4)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, flush_every=100)
+    records = w._records
+    if records.direct_fd < 0:
+        records.direct_fd = os.open(tmp_path / "t.nc.part", os.O_RDWR)  # (a file system refusing O_DIRECT)
+    direct_fd, real = records.direct_fd, os.pwrite
+    calls = []
+
+    def partial(fd, data, offset):
+        if fd != direct_fd:
+            return real(fd, data, offset)
+        calls.append(len(data))
+        cut = {"pages": 2 * ALIGN, "bytes": ALIGN + 100, "nothing": 0}[short]
+        cut = min(cut, len(data))
+        return real(records.fd, data[:cut], offset) if cut else 0  # as much as a short write would
+
+    monkeypatch.setattr(os, "pwrite", partial)
+    block = w.new_block(2)
+    for j0 in (0, 2):
+        _append(w, block, j0, 2, times, x, v)
+    _check_file(w.close(), times, x, v)
+    assert calls and (short != "pages" or len(calls) > 4)  # continued page by page

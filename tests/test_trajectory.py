@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import os
 import sys
 import xml.etree.ElementTree as ET
 
@@ -365,3 +366,45 @@ def test_open_trajectories_indexes_the_file_as_netcdf_c_reads_it_transposed(tmp_
     xr.testing.assert_identical(chunked.load(), ds.load())
     ds.close()
     chunked.close()
+
+
+def _open_descriptors(path) -> int:
+    """This process's file descriptors open on ``path`` (Linux)."""
+    fds = "/proc/self/fd"
+    return sum(os.path.realpath(os.path.join(fds, fd)) == str(path) for fd in os.listdir(fds))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="counts descriptors in /proc")
+def test_open_trajectories_closes_the_file_and_reads_a_variable_once(tmp_path, monkeypatch):
+    from flowseq.tracking import outputs
+
+    n = 30
+    x = np.random.default_rng(4).standard_normal((n, 3))
+    with TrajectoryWriter(tmp_path / "t.nc", n) as w:
+        for j in range(3):
+            w.append(0.5 * j, x, -x)
+    path = (tmp_path / "t.nc").resolve()
+    reads, real = [], outputs._Swapped._get
+    monkeypatch.setattr(outputs._Swapped, "_get", lambda self, key: reads.append(key) or real(self, key))
+    ds = open_trajectories(path)
+    assert _open_descriptors(path) == 1
+    first, again = ds["vx"].values, ds["vx"].values
+    np.testing.assert_array_equal(first, np.repeat(-x[:, :1], 3, axis=1))
+    assert again is first or np.shares_memory(again, first)
+    assert len(reads) == 1  # kept in memory once read, as xarray's cache=True does
+    ds.close()
+    assert _open_descriptors(path) == 0
+    with open_trajectories(path, cache=False) as ds:
+        ds["vx"].values, ds["vx"].values
+        assert len(reads) == 3
+    assert _open_descriptors(path) == 0
+
+
+def test_open_trajectories_of_a_file_with_no_observations_yet(tmp_path):
+    w = TrajectoryWriter(tmp_path / "t.nc", 4)
+    ds = open_trajectories(w.part)
+    assert ds["x"].shape == (4, 0)
+    assert ds["x"].isel(obs=slice(None, None, -1)).values.shape == (4, 0)
+    assert ds["vz"].isel(trajectory=1).values.shape == (0,)
+    ds.close()
+    w.close(complete=False)

@@ -29,7 +29,9 @@ with ``O_DIRECT``: the disk's DMA reads them from the block, no CPU copies
 them and no page of the page cache is allocated for them (new memory to a
 virtual machine, costly there).  The partial pages at a block's two ends
 are written through the page cache (they hold bytes of the neighbouring
-blocks); a file system that refuses ``O_DIRECT`` gets every byte that way.
+blocks), and so are the pages netCDF-C reads whenever it opens the file
+(:data:`OPEN_READ`, :func:`_direct_ranges`); a file system that refuses
+``O_DIRECT`` gets every byte that way.
 
 netCDF-C has the file closed while this module writes into it, and reads it
 back (the tests compare every value with the in-memory recording).
@@ -42,6 +44,7 @@ import mmap
 import os
 import struct
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,7 +54,16 @@ from .._memory import page_aligned
 from ..kernels import step as _ks
 from ..kernels._jit import run
 
-__all__ = ["Layout", "read_layout", "reserve_header", "RecordBlock", "RecordFile", "set_numrecs", "cut_records"]
+__all__ = [
+    "Layout",
+    "read_layout",
+    "reserve_header",
+    "RecordBlock",
+    "RecordFile",
+    "set_numrecs",
+    "set_global_int",
+    "cut_records",
+]
 
 #: bytes of each classic nc_type (NC_BYTE, NC_CHAR, NC_SHORT, NC_INT, NC_FLOAT, NC_DOUBLE)
 _TYPE_SIZE = {1: 1, 2: 1, 3: 2, 4: 4, 5: 4, 6: 8}
@@ -67,9 +79,10 @@ ALIGN = mmap.PAGESIZE
 #: costs 2-4 ms per MB, against 0.2 ms per MB in pieces of 1 MB and less
 PIECE_BYTES = 256 * 2**10
 #: the bytes at the start of a classic file that netCDF-C reads whenever it opens it (one read of its
-#: default buffer, 4 MiB): written through the page cache (:func:`_direct_ranges`), where that read
-#: finds them.  A page written with ``O_DIRECT`` is not in the page cache: the first open of the
-#: file read it from the disk (1.5-2.5 ms a read on the development VM)
+#: default buffer, 4 MiB, in netCDF-C 4.10.1, seen with strace; another version may read another
+#: amount, which costs speed only): written through the page cache (:func:`_direct_ranges`), where
+#: that read finds them.  A page written with ``O_DIRECT`` is not in the page cache: the first open
+#: of the file read it from the disk (1.5-2.5 ms a read on the development VM)
 OPEN_READ = 4 * 2**20
 
 
@@ -85,8 +98,9 @@ def _direct_ranges(start: int, end: int) -> list[tuple[int, int]]:
     ranges = []
     probe = 1 << max(a - 1, 1).bit_length()  # the first power of two from a on
     while a < b:
-        if probe < a + ALIGN:  # a itself (a power of two)
-            a, probe = a + ALIGN, 2 * probe
+        if probe < a + ALIGN:  # page a holds a power of two
+            a += ALIGN
+            probe = 1 << (a - 1).bit_length()
             continue
         stop = min(b, probe)
         ranges.append((a, stop))
@@ -235,22 +249,34 @@ def set_numrecs(fd: int, numrecs: int) -> None:
     _write_all(fd, memoryview(int(numrecs).to_bytes(4, "big")), NUMRECS_OFFSET)
 
 
-def cut_records(path: str | os.PathLike, numrecs: int) -> bool:
+def set_global_int(fd: int, layout: Layout, name: str, value: int) -> None:
+    """Rewrite the value of the global attribute ``name`` (one NC_INT) of the open classic file ``fd``, in place."""
+    nc_type, count, offset = layout.attributes.get(name, (0, 0, 0))
+    if (nc_type, count) != (_NC_INT, 1):
+        raise ValueError(f"the file has no global attribute {name!r} holding one 32-bit integer")
+    _write_all(fd, memoryview(int(value).to_bytes(4, "big", signed=True)), offset)
+
+
+def cut_records(path: str | os.PathLike, numrecs: int, ints: Mapping[str, int] | None = None) -> bool:
     """Count only ``numrecs`` records in the classic file ``path`` (after a failed write); True if it then opens.
 
     After a failed write the header may count records that were never
-    completed: the count is rewritten in place (the file does not grow) and
-    the file opened with netCDF-C to check it.
+    completed: the count is rewritten in place (the file does not grow),
+    and so are the global integer attributes ``ints`` (``{"flowseq_complete":
+    0}``), then the file is opened with netCDF-C to check it.
     """
     import netCDF4
 
     try:
+        layout = read_layout(path) if ints else None
         with open(path, "r+b") as fh:
             if fh.read(3) != b"CDF":
                 return False
             set_numrecs(fh.fileno(), numrecs)
+            for name, value in (ints or {}).items():
+                set_global_int(fh.fileno(), layout, name, value)
         netCDF4.Dataset(path, "r").close()
-    except (OSError, RuntimeError):
+    except (OSError, RuntimeError, ValueError):
         return False
     return True
 
@@ -395,7 +421,8 @@ class RecordFile:
         """Write the ``block.k`` records of ``block`` at its place in the file.
 
         With ``direct``, its whole pages go with ``O_DIRECT`` (if the file
-        system takes it): no CPU copies them, but the disk's speed limits the
+        system takes it), but those :func:`_direct_ranges` leaves out: no CPU
+        copies them, but the disk's speed limits the
         write (1.4 GB/s on the development VM).  Without, everything goes
         through the page cache, in pieces (4 GB/s there, taking the CPU): the
         faster way when no other work shares the CPU, as for a run's last block.
@@ -452,10 +479,7 @@ class RecordFile:
 
     def set_global_int(self, name: str, value: int) -> None:
         """Rewrite the value of the global attribute ``name``, one NC_INT, in place (the header keeps its size)."""
-        nc_type, count, offset = self.layout.attributes.get(name, (0, 0, 0))
-        if (nc_type, count) != (_NC_INT, 1):
-            raise ValueError(f"the file has no global attribute {name!r} holding one 32-bit integer")
-        _write_all(self.fd, memoryview(int(value).to_bytes(4, "big", signed=True)), offset)
+        set_global_int(self.fd, self.layout, name, value)
 
     def close(self) -> None:
         """Close the file (both descriptors, even if closing one fails; the first error raised)."""

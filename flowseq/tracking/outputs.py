@@ -414,7 +414,7 @@ class TrajectoryWriter:
                 pass
         release_after_failure(exc)
         with NETCDF_LOCK:  # netCDF-C checks the file: a prefetch thread may be reading frames
-            kept = cut_records(self.part, self.n_written)
+            kept = cut_records(self.part, self.n_written, {"flowseq_complete": 0})  # (set by a close that failed)
         _, reason = os_reason(exc, self.part, self.part)
         where = (
             f"the {self.n_written} complete observation(s) written before are kept in {self.part}"
@@ -567,9 +567,9 @@ class _Swapped(BackendArray):
     is swapped, the file's variable read with it, and the result is the
     transposed view of what it gives.  ``Dataset.transpose`` on the lazily
     opened file instead turns every variable into a vectorized index (an
-    index array as long as the variable, per dimension): 9 ms to open the
+    index array as long as the variable, per dimension): 15 ms against 6 to open the
     file of 10⁶ particles, and reading a variable becomes a gather over all
-    of it (75 ms against 14 for ``x`` of 10⁶ particles, 3 observations).
+    of it (75 ms against 15 for ``x`` of 10⁶ particles, 3 observations).
     """
 
     def __init__(self, variable: xr.Variable) -> None:
@@ -578,6 +578,8 @@ class _Swapped(BackendArray):
         self.dtype = variable.dtype
 
     def __getitem__(self, key):
+        if 0 in self.shape:  # no observations (yet): xarray's decomposition of a reversed slice fails there
+            return indexing.NumpyIndexingAdapter(np.empty(self.shape, self.dtype))[key]
         return indexing.explicit_indexing_adapter(key, self.shape, indexing.IndexingSupport.OUTER, self._get)
 
     def _get(self, key: tuple) -> np.ndarray:
@@ -597,13 +599,16 @@ def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """
     kwargs.setdefault("decode_times", False)
     ds = xr.open_dataset(path, engine="netcdf4", **kwargs)
-    swapped = {
-        name: xr.Variable(
-            var.dims[::-1], indexing.LazilyIndexedArray(_Swapped(var)), var.attrs, var.encoding, fastpath=True
-        )
-        for name, var in ds.variables.items()
-        if var.dims == ("obs", "trajectory") and var.chunks is None  # dask arrays transpose lazily as they are
-    }
-    ds = ds.assign_coords({k: v for k, v in swapped.items() if k in ds.coords})
-    ds = ds.assign({k: v for k, v in swapped.items() if k not in ds.coords})
-    return ds.transpose("trajectory", "obs", ...)
+    cache = kwargs.get("cache", True)  # as xarray does: a variable read once is kept in memory
+    swapped = {}
+    for name, var in ds.variables.items():
+        if var.dims == ("obs", "trajectory") and var.chunks is None:  # dask arrays transpose lazily as they are
+            data = indexing.LazilyIndexedArray(_Swapped(var))
+            swapped[name] = xr.Variable(
+                var.dims[::-1], indexing.MemoryCachedArray(data) if cache else data, var.attrs, var.encoding
+            )
+    out = ds.assign_coords({k: v for k, v in swapped.items() if k in ds.coords})
+    out = out.assign({k: v for k, v in swapped.items() if k not in ds.coords})
+    out = out.transpose("trajectory", "obs", ...)
+    out.set_close(ds.close)  # (the new datasets do not close the file by themselves)
+    return out
