@@ -33,7 +33,7 @@ shared: the load average is printed before and after.
 
     python benchmarks/bench_track.py                # all of it
     python benchmarks/bench_track.py --warm-memory  # the same, glibc keeping freed memory (see below)
-    python benchmarks/bench_track.py --recording    # only rec nc/none at 1e5 and 1e6, best of 5
+    python benchmarks/bench_track.py --recording    # only rec nc/none at 1e5 and 1e6 (short and long runs), best of 5
     python benchmarks/bench_track.py --threads      # (internal) one thread-scaling run
 
 On the development VM a transparent huge page costs 10-14 ms/MB the first
@@ -315,28 +315,43 @@ def recording(repeat: int = 5) -> None:
 
     Fewer runs between the two it compares than in the whole benchmark (no
     raw writes, no in-memory recording filling memory in between), repeated
-    ``repeat`` times, best of each.
+    ``repeat`` times, best of each.  Each size runs a short and a 5 times
+    longer run: the difference of the two is the steps alone, so their
+    ratio (``per step``) is recording's cost on a step, and the rest of the
+    short run's difference (``per run``) is its cost once per run: making
+    the file, writing the last block, opening the result.
     """
     all_drags = drags()
     print(f"load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         target = Path(tmp) / "rec.nc"
-        for n, steps in ((100_000, 20), (1_000_000, 4)):
+        for n, short in ((100_000, 20), (1_000_000, 4)):
             for name, drag in all_drags.items():
                 pos, rad = particles(n)
                 vel = drag.fluid_velocity(pos, time=0.0)
-                kw = dict(t_end=steps * DT, dt=DT)
-                fns = {
-                    "none": lambda: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw),
-                    "nc": lambda: track(drag, pos, vel, rad, 2500.0, output=target, **kw).close(),
-                }
+                fns = {}
+                for steps in (short, 5 * short):
+                    kw = dict(t_end=steps * DT, dt=DT)
+                    fns[("none", steps)] = lambda kw=kw: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)
+                    fns[("nc", steps)] = lambda kw=kw: track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
                 for fn in fns.values():  # warm up
                     target.unlink(missing_ok=True)
                     fn()
-                b = _best(fns, repeat, before={"nc": lambda: target.unlink(missing_ok=True)})
+                remove = {key: lambda: target.unlink(missing_ok=True) for key in fns if key[0] == "nc"}
+                b = _best(fns, repeat, before=remove)
+                for steps in (short, 5 * short):
+                    none, nc = b[("none", steps)], b[("nc", steps)]
+                    print(
+                        f"{name:10s} {n:8d} x {steps:3d} steps: none {none * 1e3:7.1f} ms  to a file {nc * 1e3:7.1f} ms  "
+                        f"rec nc/none {nc / none:.2f}"
+                    )
+                long = 5 * short
+                per_step = (b[("nc", long)] - b[("nc", short)]) / (b[("none", long)] - b[("none", short)])
+                step = (b[("none", long)] - b[("none", short)]) / (long - short)
+                per_run = b[("nc", short)] - b[("none", short)] - short * (per_step - 1) * step
                 print(
-                    f"{name:10s} {n:8d} none {b['none'] * 1e3:7.1f} ms  to a file {b['nc'] * 1e3:7.1f} ms  "
-                    f"rec nc/none {b['nc'] / b['none']:.2f}"
+                    f"{name:10s} {n:8d}   per step: rec nc/none {per_step:.2f} ({step * 1e3:.1f} ms a step); "
+                    f"per run: {per_run * 1e3:+.1f} ms"
                 )
     print(f"load average {os.getloadavg()[0]:.2f}")
 
