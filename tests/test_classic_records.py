@@ -421,3 +421,30 @@ def test_short_direct_writes_are_completed(direct_from_the_start, tmp_path, monk
         _append(w, block, j0, 2, times, x, v)
     _check_file(w.close(), times, x, v)
     assert calls and (short != "pages" or len(calls) > 4)  # continued page by page
+
+
+def test_closing_a_writer_closed_by_a_failed_write_names_where_the_file_is(tmp_path, monkeypatch):
+    from flowseq.errors import WriteError
+
+    n = 20
+    times, x, v = _states(n, 2)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, flush_every=1)
+    w.append(times[0], x[0], v[0])
+
+    real = os.pwrite
+
+    def full(fd, data, offset):  # the record's bytes find no room; the four-byte header fields still do
+        if len(data) > 4:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", full)
+    with pytest.raises(WriteError, match=r"no space left on the device; the 1 complete observation"):
+        w.append(times[1], x[1], v[1])
+    monkeypatch.undo()
+    assert w.close() == w.part == w.close(complete=False)  # the data is there, not under the final name
+    assert not (tmp_path / "t.nc").exists()
+    with netCDF4.Dataset(w.part) as nc:
+        assert nc.dimensions["obs"].size == 1 and nc.getncattr("flowseq_complete") == 0
+    done = TrajectoryWriter(tmp_path / "u.nc", n)
+    assert done.close() == tmp_path / "u.nc" == done.close()  # closing again: where it is

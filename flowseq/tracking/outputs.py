@@ -222,6 +222,7 @@ class TrajectoryWriter:
         self.n_written = 0
         self._n_put = 0  # observations in the file, synced or not
         self.closed = False
+        self._on_disk = self.part  # where the file is (path once complete and renamed)
         with NETCDF_LOCK:  # netCDF-C is not thread-safe: a prefetch thread may be reading frames
             self._create(netCDF4, ids, radii, density, length_unit, time_unit, attrs)
 
@@ -458,10 +459,11 @@ class TrajectoryWriter:
         """Flush and close; with ``complete`` mark the file finished and rename it to ``path``.
 
         Returns the path of the file on disk (``path``, or ``<path>.part``
-        when not complete).
+        when not complete).  On a writer already closed (by a failed write,
+        or an earlier ``close``) it does nothing and returns where the file is.
         """
         if self.closed:
-            return self.path if complete else self.part
+            return self._on_disk
         self._flush_or_fail()
         try:
             if complete:  # after every record it counts; four bytes of the header, rewritten in place
@@ -475,6 +477,7 @@ class TrajectoryWriter:
         if self.path.exists() and not self.force:
             raise OutputExistsError(f"{self.path} appeared while the run was writing {self.part}; it is left there")
         os.replace(self.part, self.path)
+        self._on_disk = self.path
         return self.path
 
     def __enter__(self) -> TrajectoryWriter:
