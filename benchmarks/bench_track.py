@@ -316,10 +316,11 @@ def recording(repeat: int = 5) -> None:
     Fewer runs between the two it compares than in the whole benchmark (no
     raw writes, no in-memory recording filling memory in between), repeated
     ``repeat`` times, best of each.  Each size runs a short and a 5 times
-    longer run: the difference of the two is the steps alone, so their
-    ratio (``per step``) is recording's cost on a step, and the rest of the
-    short run's difference (``per run``) is its cost once per run: making
-    the file, writing the last block, opening the result.
+    longer run: the difference of the two is the steps alone, so the ratio
+    of those differences (``per step``) is rec nc/none on a step (printed
+    beside the time of a step recording none), and what is left of the
+    short run's difference (``per run``) is recording's cost once per run:
+    making the file, writing the last block, opening the result.
     """
     all_drags = drags()
     print(f"load average {os.getloadavg()[0]:.2f}")
@@ -350,7 +351,7 @@ def recording(repeat: int = 5) -> None:
                 step = (b[("none", long)] - b[("none", short)]) / (long - short)
                 per_run = b[("nc", short)] - b[("none", short)] - short * (per_step - 1) * step
                 print(
-                    f"{name:10s} {n:8d}   per step: rec nc/none {per_step:.2f} ({step * 1e3:.1f} ms a step); "
+                    f"{name:10s} {n:8d}   per step: rec nc/none {per_step:.2f} (a step recording none: {step * 1e3:.1f} ms); "
                     f"per run: {per_run * 1e3:+.1f} ms"
                 )
     print(f"load average {os.getloadavg()[0]:.2f}")

@@ -442,9 +442,41 @@ def test_closing_a_writer_closed_by_a_failed_write_names_where_the_file_is(tmp_p
     with pytest.raises(WriteError, match=r"no space left on the device; the 1 complete observation"):
         w.append(times[1], x[1], v[1])
     monkeypatch.undo()
-    assert w.close() == w.part == w.close(complete=False)  # the data is there, not under the final name
+    with pytest.raises(WriteError, match=r"t\.nc\.part cannot be completed: a write failed .* kept there"):
+        w.close()
+    assert w.close(complete=False) == w.part  # the data is there, not under the final name
     assert not (tmp_path / "t.nc").exists()
     with netCDF4.Dataset(w.part) as nc:
         assert nc.dimensions["obs"].size == 1 and nc.getncattr("flowseq_complete") == 0
     done = TrajectoryWriter(tmp_path / "u.nc", n)
     assert done.close() == tmp_path / "u.nc" == done.close()  # closing again: where it is
+
+
+def test_a_failed_rename_is_a_write_error_naming_the_complete_file(tmp_path, monkeypatch):
+    from flowseq.errors import WriteError
+
+    w = TrajectoryWriter(tmp_path / "t.nc", 3)
+    w.append(0.0, np.zeros((3, 3)), np.ones((3, 3)))
+
+    def refused(src, dst):
+        raise PermissionError(errno.EACCES, "Permission denied")
+
+    monkeypatch.setattr(os, "replace", refused)
+    with pytest.raises(WriteError, match=r"renaming .*t\.nc\.part to .*t\.nc failed: .*; the complete file is .*part"):
+        w.close()
+    with netCDF4.Dataset(tmp_path / "t.nc.part") as nc:
+        assert nc.getncattr("flowseq_complete") == 1 and nc.dimensions["obs"].size == 1
+
+
+def test_a_damaged_header_is_a_value_error_and_cut_records_says_so(tmp_path):
+    w = TrajectoryWriter(tmp_path / "t.nc", 3)
+    w.append(0.0, np.zeros((3, 3)), np.ones((3, 3)))
+    path = w.close()
+    data = bytearray(path.read_bytes())
+    at = data.index(b"flowseq_complete") + len(b"flowseq_complete")  # its name is 16 bytes: no padding
+    data[at : at + 4] = (99).to_bytes(4, "big")  # an nc_type that does not exist
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="the NetCDF header is damaged"):
+        read_layout(path)
+    assert classic.cut_records(path, 0, {"flowseq_complete": 0}) is False  # no exception: "may be damaged"
+    assert int.from_bytes(path.read_bytes()[4:8], "big") == 0  # the record count was cut all the same

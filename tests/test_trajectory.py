@@ -394,9 +394,12 @@ def test_open_trajectories_closes_the_file_and_reads_a_variable_once(tmp_path, m
     assert len(reads) == 1  # kept in memory once read, as xarray's cache=True does
     ds.close()
     assert _open_descriptors(path) == 0
+    with open_trajectories(path, cache=None) as ds:  # None: xarray's default, cached without dask
+        ds["vx"].values, ds["vx"].values
+        assert len(reads) == 2
     with open_trajectories(path, cache=False) as ds:
         ds["vx"].values, ds["vx"].values
-        assert len(reads) == 3
+        assert len(reads) == 4
     assert _open_descriptors(path) == 0
 
 
@@ -406,5 +409,7 @@ def test_open_trajectories_of_a_file_with_no_observations_yet(tmp_path):
     assert ds["x"].shape == (4, 0)
     assert ds["x"].isel(obs=slice(None, None, -1)).values.shape == (4, 0)
     assert ds["vz"].isel(trajectory=1).values.shape == (0,)
+    assert ds["y"].isel(trajectory=[0, 2]).values.shape == (2, 0)
+    assert ds["y"].isel(trajectory=[3, 1], obs=[]).values.shape == (2, 0)
     ds.close()
     w.close(complete=False)

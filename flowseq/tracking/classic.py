@@ -91,7 +91,7 @@ def _direct_ranges(start: int, end: int) -> list[tuple[int, int]]:
 
     The rest goes through the page cache: the partial pages at both ends,
     the first :data:`OPEN_READ` bytes of the file, and every page at a power
-    of two (netCDF-C reads a word there whenever it opens a file, looking for
+    of two (netCDF-C reads 8 bytes there whenever it opens a file, looking for
     an HDF5 signature): where an open finds them in memory.
     """
     a, b = -(-max(start, OPEN_READ) // ALIGN) * ALIGN, end // ALIGN * ALIGN
@@ -197,6 +197,10 @@ def read_layout(path: str | os.PathLike) -> Layout:
             data = fh.read(size)
             try:
                 return _parse(_Header(data, path), path)
+            except (KeyError, IndexError):  # a type code or dimension id out of range: a damaged header
+                raise ValueError(
+                    f"{path}: the NetCDF header is damaged (a type or dimension that does not exist)"
+                ) from None
             except _Short:
                 if len(data) < size:  # the whole file read: it is cut
                     raise ValueError(f"{path}: the NetCDF header ends early (at byte {len(data)})") from None
@@ -268,13 +272,14 @@ def cut_records(path: str | os.PathLike, numrecs: int, ints: Mapping[str, int] |
     import netCDF4
 
     try:
-        layout = read_layout(path) if ints else None
         with open(path, "r+b") as fh:
             if fh.read(3) != b"CDF":
                 return False
             set_numrecs(fh.fileno(), numrecs)
-            for name, value in (ints or {}).items():
-                set_global_int(fh.fileno(), layout, name, value)
+            if ints:
+                layout = read_layout(path)
+                for name, value in ints.items():
+                    set_global_int(fh.fileno(), layout, name, value)
         netCDF4.Dataset(path, "r").close()
     except (OSError, RuntimeError, ValueError):
         return False

@@ -461,8 +461,20 @@ class TrajectoryWriter:
         Returns the path of the file on disk (``path``, or ``<path>.part``
         when not complete).  On a writer already closed (by a failed write,
         or an earlier ``close``) it does nothing and returns where the file is.
+
+        Raises
+        ------
+        WriteError
+            The last writes or the rename failed, or ``complete`` is asked of
+            a writer that a failed write closed (the file stays ``<path>.part``).
         """
         if self.closed:
+            if complete and self._on_disk != self.path:
+                raise WriteError(
+                    f"{self.part} cannot be completed: a write failed or it was closed as incomplete; "
+                    f"the observations written before are kept there",
+                    self.part,
+                )
             return self._on_disk
         self._flush_or_fail()
         try:
@@ -476,7 +488,15 @@ class TrajectoryWriter:
             return self.part
         if self.path.exists() and not self.force:
             raise OutputExistsError(f"{self.path} appeared while the run was writing {self.part}; it is left there")
-        os.replace(self.part, self.path)
+        try:
+            os.replace(self.part, self.path)
+        except OSError as exc:
+            _, reason = os_reason(exc, self.path, self.path)
+            raise WriteError(
+                f"renaming {self.part} to {self.path} failed: {reason}; the complete file is {self.part}",
+                self.part,
+                getattr(exc, "errno", None),
+            ) from None
         self._on_disk = self.path
         return self.path
 
@@ -582,7 +602,7 @@ class _Swapped(BackendArray):
 
     def __getitem__(self, key):
         if 0 in self.shape:  # no observations (yet): xarray's decomposition of a reversed slice fails there
-            return indexing.NumpyIndexingAdapter(np.empty(self.shape, self.dtype))[key]
+            return indexing.apply_indexer(indexing.NumpyIndexingAdapter(np.empty(self.shape, self.dtype)), key)
         return indexing.explicit_indexing_adapter(key, self.shape, indexing.IndexingSupport.OUTER, self._get)
 
     def _get(self, key: tuple) -> np.ndarray:
@@ -602,7 +622,8 @@ def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """
     kwargs.setdefault("decode_times", False)
     ds = xr.open_dataset(path, engine="netcdf4", **kwargs)
-    cache = kwargs.get("cache", True)  # as xarray does: a variable read once is kept in memory
+    cache = kwargs.get("cache")  # as xarray does: a variable read once is kept in memory (unless dask reads it)
+    cache = kwargs.get("chunks") is None if cache is None else cache
     swapped = {}
     for name, var in ds.variables.items():
         if var.dims == ("obs", "trajectory") and var.chunks is None:  # dask arrays transpose lazily as they are
