@@ -442,6 +442,35 @@ def test_track_dask_errors(client, steady_drag, monkeypatch):
         track_dask(steady_drag, pos, vel, rad, 2500.0, **TRACK)
 
 
+def test_track_dask_takes_one_particle_as_single_rows(client, grid):
+    # as flowseq.track does: (3,) position, velocity and spin rows for one particle
+    import flowseq
+
+    field = make_field(grid, {"U_fluid": _velocity(grid, 3)})
+    forces = flowseq.FluidForces(field, flowseq.Stokes(1e-3, 1000.0), region=DRAG_REGION, torque=True)
+    pos, vel, _ = _particles(1, seed=26)
+    spin = np.array([0.0, 0.0, 40.0])
+    ref = track(forces, pos[0], vel[0], 1e-4, 2500.0, angular_velocities=spin, **TRACK)
+    got = track_dask(forces, pos[0], vel[0], 1e-4, 2500.0, angular_velocities=spin, client=client, **TRACK)
+    xr.testing.assert_identical(got, ref)
+    assert got["wz"].values[0, 0] == 40.0
+
+
+def test_track_dask_refuses_a_spin_the_forces_do_not_track_before_any_task(steady_drag, monkeypatch):
+    import flowseq.distributed.track as dask_track
+
+    monkeypatch.setattr(dask_track, "_the_client", lambda *a: pytest.fail("a cluster was asked for"))
+    pos, vel, rad = _particles(4, seed=27)
+    for message in (
+        r"angular_velocities: only a FluidForces with torque=True tracks the particles' spin",
+        r"add torque=True to the FluidForces, or leave angular_velocities out",
+    ):
+        with pytest.raises(ParticleInputError, match=message):
+            track_dask(steady_drag, pos, vel, rad, 2500.0, angular_velocities=np.zeros((4, 3)), **TRACK)
+        with pytest.raises(ParticleInputError, match=message):  # the same rule as in-process
+            track(steady_drag, pos, vel, rad, 2500.0, angular_velocities=np.zeros((4, 3)), **TRACK)
+
+
 # ---------------------------------------------------------------------------
 # client_for
 

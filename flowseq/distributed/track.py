@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import FlowseqError, ParticleInputError
 from ..particles import as_particle_array
+from ..tracking.loop import check_spin_tracked
 from ._compat import import_distributed, is_dask_collection
 from ._tasks import global_index, kernel_guard
 from .cluster import client_for
@@ -58,18 +59,27 @@ def _per_particle(name: str, value, n: int, ndim: int, allow_scalar: bool):
     return arr
 
 
+def _one_row(value, n: int | None):
+    """A single ``(3,)`` vector as the ``(1, 3)`` rows of one particle, as :func:`flowseq.track` takes it."""
+    if value is None or is_dask_collection(value) or np.ndim(value) != 1 or np.shape(value)[0] != 3:
+        return value
+    return np.asarray(value)[None, :] if n in (None, 1) else value
+
+
 def _particle_inputs(positions, velocities, radii, particle_density, angular_velocities=None) -> dict:
     """The particles' arrays checked for shape and length (their values are checked by track on the workers)."""
-    pos = as_particle_array("positions", positions, 2, lazy=True)
+    pos = as_particle_array("positions", _one_row(positions, None), 2, lazy=True)
     n = int(pos.shape[0])
     if n == 0:
         raise ParticleInputError("positions is empty: give at least one particle")
     return {
         "positions": pos,
-        "velocities": _per_particle("velocities", velocities, n, 2, allow_scalar=False),
+        "velocities": _per_particle("velocities", _one_row(velocities, n), n, 2, allow_scalar=False),
         "radii": _per_particle("radii", radii, n, 1, allow_scalar=True),
         "particle_density": _per_particle("particle_density", particle_density, n, 1, allow_scalar=True),
-        "angular_velocities": _per_particle("angular_velocities", angular_velocities, n, 2, allow_scalar=False),
+        "angular_velocities": _per_particle(
+            "angular_velocities", _one_row(angular_velocities, n), n, 2, allow_scalar=False
+        ),
     }
 
 
@@ -259,6 +269,8 @@ def track_dask(
     run = _run_options(track_kwargs)
     # the initial spin is per particle: cut into chunks with the other arrays
     spin = track_kwargs.pop("angular_velocities", None)
+    if spin is not None and not callable(drag):  # (a drag factory is checked where it is built, on the workers)
+        check_spin_tracked(bool(getattr(drag, "torque", False)))
     inputs = _particle_inputs(positions, velocities, radii, particle_density, spin)
     if chunk_size is not None and (
         isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1

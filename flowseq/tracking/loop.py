@@ -225,15 +225,20 @@ def _describe(obj) -> str:
         return type(obj).__name__
 
 
-def _initial_spin(angular_velocities: ArrayLike | None, model: Model, n: int) -> np.ndarray | None:
-    """The checked ``(N, 3)`` initial spin, or None (no spin given: it starts at 0 where it is tracked)."""
-    if angular_velocities is None:
-        return None
-    if not getattr(model, "spins", False):
+def check_spin_tracked(tracked: bool) -> None:
+    """Refuse an initial spin where the forces track none (a FluidForces without torque=True, a drag)."""
+    if not tracked:
         raise ParticleInputError(
             "angular_velocities: only a FluidForces with torque=True tracks the particles' spin; "
             "add torque=True to the FluidForces, or leave angular_velocities out"
         )
+
+
+def _initial_spin(angular_velocities: ArrayLike | None, model: Model, n: int) -> np.ndarray | None:
+    """The checked ``(N, 3)`` initial spin, or None (no spin given: it starts at 0 where it is tracked)."""
+    if angular_velocities is None:
+        return None
+    check_spin_tracked(getattr(model, "spins", False))
     return as_vectors("angular_velocities", angular_velocities, n)
 
 
