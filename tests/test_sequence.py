@@ -906,3 +906,43 @@ def test_a_sequence_built_from_a_store_does_not_pickle():
     seq = FlowSequence(MemoryStore(memory_sequence(TIMES).dataset.load()))
     with pytest.raises(SequenceError, match=r"cannot pickle .*: it was built from a frame store directly"):
         pickle.dumps(seq)
+
+
+@pytest.mark.parametrize("swap", [False, True])
+def test_a_background_read_takes_xarrays_locks_in_xarrays_order(monkeypatch, swap):
+    # xarray 2026 takes a combination of locks in the order of their identities, which differ from
+    # process to process: a background frame read taking them in a fixed order deadlocked against
+    # xr.open_dataset in the main thread whenever the two orders differed
+    import xarray.backends.locks as xlocks
+
+    from flowseq.sequence import stores
+
+    taken = []
+
+    class Noting:
+        def __init__(self, name):
+            self.name, self._lock = name, threading.Lock()
+
+        def acquire(self, *args, **kwargs):
+            taken.append(self.name)
+            return self._lock.acquire(*args, **kwargs)
+
+        def release(self):
+            self._lock.release()
+
+        __enter__ = acquire
+
+        def __exit__(self, *exc):
+            self.release()
+
+    first, second = Noting("first"), Noting("second")
+    netcdfc, hdf5 = (second, first) if swap else (first, second)  # both orders of identities
+    monkeypatch.setattr(xlocks, "NETCDFC_LOCK", netcdfc)
+    monkeypatch.setattr(xlocks, "HDF5_LOCK", hdf5)
+    with xlocks.combine_locks([xlocks.NETCDFC_LOCK, xlocks.HDF5_LOCK]):  # as xarray's netCDF4 backend does
+        pass
+    xarray_order, taken[:] = list(taken), []
+    with stores._binary_io():
+        assert netcdfc._lock.locked() and hdf5._lock.locked()
+    assert taken == xarray_order
+    assert not netcdfc._lock.locked() and not hdf5._lock.locked()

@@ -93,14 +93,18 @@ def _binary_io():
     own calls (``flowseq.io.netcdf_.NETCDF_LOCK``), but a frame prefetched in
     the background must not run either while the caller's thread uses xarray's
     netCDF4 backend (``xr.open_dataset``, ``to_netcdf``), which takes these
-    locks (in this order).
+    locks.  They are taken as xarray combines them (``combine_locks``), so in
+    xarray's order: xarray 2026 acquires a combination in the order of the
+    locks' identities, which differs from process to process, and taking
+    them one after the other in a fixed order deadlocked against
+    ``xr.open_dataset`` in the processes where that order was the other one.
     """
     try:
-        from xarray.backends.locks import HDF5_LOCK, NETCDFC_LOCK
+        from xarray.backends.locks import HDF5_LOCK, NETCDFC_LOCK, combine_locks
     except ImportError:  # pragma: no cover - an xarray without them
         yield
         return
-    with NETCDFC_LOCK, HDF5_LOCK:
+    with combine_locks([NETCDFC_LOCK, HDF5_LOCK]):
         yield
 
 
