@@ -84,6 +84,8 @@ PIECE_BYTES = 256 * 2**10
 #: that read finds them.  A page written with ``O_DIRECT`` is not in the page cache: the first open
 #: of the file read it from the disk (1.5-2.5 ms a read on the development VM)
 OPEN_READ = 4 * 2**20
+#: the store kernel writes big-endian values on a little-endian machine (elsewhere numpy does)
+_KERNEL = sys.byteorder == "little"
 
 
 def _direct_ranges(start: int, end: int) -> list[tuple[int, int]]:
@@ -106,10 +108,6 @@ def _direct_ranges(start: int, end: int) -> list[tuple[int, int]]:
         ranges.append((a, stop))
         a = stop
     return ranges
-
-
-#: the store kernel writes big-endian values on a little-endian machine (elsewhere numpy does)
-_KERNEL = sys.byteorder == "little"
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,10 @@ MiB, a divisor of ``flush_every`` of them), and each full block goes to one
 writer thread (:class:`_Background`) that writes it with one pass, its whole
 pages with ``O_DIRECT``, while the stepping fills another block (a second
 one is made only if the first is still being written when the stepping
-needs it; the file is synced every ``flush_every`` records; the run's last block goes
-through the page cache, the faster way once the stepping is over).  The
-writer's first error is raised in the stepping thread at the next record
-(or at the end).  VTK files are written by the same thread, one per
+needs it).  The file is synced every ``flush_every`` records; the run's
+last block goes through the page cache, the faster way once the stepping
+is over.  The writer's first error is raised in the stepping thread at the
+next record (or at the end).  VTK files are written by the same thread, one per
 record.  :meth:`Recorder.settle` waits until every state handed over is
 written, so a callback sees the files as a synchronous writer would leave
 them.
@@ -83,8 +83,6 @@ def _block_size(flush_every: int, n: int, components: int = 6) -> int:
 
 class _Block:
     """Records in memory: ``states[c, j]`` is component ``c`` (x y z vx vy vz [wx wy wz]) of record ``j``."""
-
-    exits = None  # (a file's block keeps the exit times at its last record)
 
     def __init__(self, size: int, n: int, components: int) -> None:
         self.states = prefaulted((components, size, n))  # a run's worth in memory: faulted in at once
