@@ -207,6 +207,21 @@ def test_a_block_must_start_at_the_next_observation(tmp_path):
     w.close()
 
 
+def test_read_layout_reads_a_header_larger_than_its_first_read(tmp_path):
+    from flowseq.tracking.classic import FIRST_READ
+
+    path = tmp_path / "big.nc"
+    values = np.arange(5, dtype=np.float64) * 1.5
+    with netCDF4.Dataset(path, "w", format="NETCDF3_64BIT_OFFSET") as nc:
+        nc.setncattr("long", "x" * (3 * FIRST_READ))  # the header runs past the first two reads
+        nc.createDimension("a", 5)
+        nc.createVariable("v", "f8", ("a",))[:] = values
+    layout = read_layout(path)
+    assert layout.begins["v"] > 3 * FIRST_READ
+    raw = path.read_bytes()[layout.begins["v"] : layout.begins["v"] + 40]
+    np.testing.assert_array_equal(np.frombuffer(raw, ">f8"), values)  # where netCDF-C put the data
+
+
 def test_read_layout_refuses_what_it_does_not_follow(tmp_path):
     path = tmp_path / "h5.nc"
     with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:

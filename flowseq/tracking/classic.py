@@ -179,6 +179,12 @@ class _Header:
         return found
 
 
+#: free room left in the header of a new file [bytes] (:func:`reserve_header`)
+HEADER_ROOM = 64 * 2**10
+#: bytes of a file :func:`read_layout` reads first (more while the header goes on)
+FIRST_READ = 2 * HEADER_ROOM
+
+
 def read_layout(path: str | os.PathLike) -> Layout:
     """The :class:`Layout` of the classic NetCDF file ``path`` (CDF-1 or CDF-2), from its header.
 
@@ -189,7 +195,9 @@ def read_layout(path: str | os.PathLike) -> Layout:
         header this reader does not follow.
     """
     path = Path(path)
-    size = 1 << 20  # a header of thousands of variables fits in one read
+    # flowseq's headers (HEADER_ROOM free) fit in the first read; a larger one is read again, 4x larger
+    # (1 MiB read every time cost 1.3 ms of the 6 to create the file of 10⁵ particles)
+    size = FIRST_READ
     with open(path, "rb") as fh:
         while True:
             data = fh.read(size)
@@ -282,10 +290,6 @@ def cut_records(path: str | os.PathLike, numrecs: int, ints: Mapping[str, int] |
     except (OSError, RuntimeError, ValueError):
         return False
     return True
-
-
-#: free room left in the header of a new file [bytes] (:func:`reserve_header`)
-HEADER_ROOM = 64 * 2**10
 
 
 def reserve_header(nc, room: int = HEADER_ROOM) -> bool:
