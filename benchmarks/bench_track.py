@@ -34,6 +34,7 @@ shared: the load average is printed before and after.
     python benchmarks/bench_track.py                # all of it
     python benchmarks/bench_track.py --warm-memory  # the same, glibc keeping freed memory (see below)
     python benchmarks/bench_track.py --recording    # only rec nc/none at 1e5 and 1e6 (short and long runs), best of 5
+                                                    # and the median of the 5 rounds' ratios
     python benchmarks/bench_track.py --threads      # (internal) one thread-scaling run
 
 On the development VM a transparent huge page costs 10-14 ms/MB the first
@@ -107,14 +108,14 @@ def particles(n: int, seed: int = 1):
     return pos, rad
 
 
-def _best(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
-    """The best time of each of ``fns``; ``before[k]()`` runs, untimed, before each call of ``fns[k]``.
+def _timings(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
+    """Every time of each of ``fns``, ``repeat`` rounds; ``before[k]()`` runs, untimed, before each call of ``fns[k]``.
 
     Each call starts with the page cache clean (``os.sync``, untimed): the
     kernel writes dirty pages back 30 s after they were written, and the
     bytes an earlier call wrote would otherwise go to disk during a later one.
     """
-    best = {k: np.inf for k in fns}
+    times = {k: [] for k in fns}
     for _ in range(repeat):  # interleaved: a shared machine slows all of them alike
         for k, fn in fns.items():
             if before and k in before:
@@ -123,8 +124,13 @@ def _best(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
                 os.sync()
             t0 = time.perf_counter()
             fn()
-            best[k] = min(best[k], time.perf_counter() - t0)
-    return best
+            times[k].append(time.perf_counter() - t0)
+    return times
+
+
+def _best(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
+    """The best time of each of ``fns`` (see :func:`_timings`)."""
+    return {k: min(t) for k, t in _timings(fns, repeat, before).items()}
 
 
 def _passes(drag: DragForce, pos, vel, rad, steps: int):
@@ -339,12 +345,16 @@ def recording(repeat: int = 5) -> None:
                     target.unlink(missing_ok=True)
                     fn()
                 remove = {key: lambda: target.unlink(missing_ok=True) for key in fns if key[0] == "nc"}
-                b = _best(fns, repeat, before=remove)
+                times = _timings(fns, repeat, before=remove)
+                b = {k: min(t) for k, t in times.items()}
                 for steps in (short, 5 * short):
                     none, nc = b[("none", steps)], b[("nc", steps)]
+                    # each round's two runs follow each other: the median of their ratios is the typical
+                    # cost, less sensitive than the best of each to one lucky run of either
+                    pairs = np.median(np.divide(times[("nc", steps)], times[("none", steps)]))
                     print(
                         f"{name:10s} {n:8d} x {steps:3d} steps: none {none * 1e3:7.1f} ms  to a file {nc * 1e3:7.1f} ms  "
-                        f"rec nc/none {nc / none:.2f}"
+                        f"rec nc/none {nc / none:.2f} (median of the {repeat} rounds' ratios {pairs:.2f})"
                     )
                 long = 5 * short
                 per_step = (b[("nc", long)] - b[("nc", short)]) / (b[("none", long)] - b[("none", short)])
