@@ -213,11 +213,11 @@ def test_read_layout_reads_a_header_larger_than_its_first_read(tmp_path):
     path = tmp_path / "big.nc"
     values = np.arange(5, dtype=np.float64) * 1.5
     with netCDF4.Dataset(path, "w", format="NETCDF3_64BIT_OFFSET") as nc:
-        nc.setncattr("long", "x" * (3 * FIRST_READ))  # the header runs past the first two reads
+        nc.setncattr("long", "x" * (5 * FIRST_READ))  # past the first two reads (FIRST_READ, then 4x more)
         nc.createDimension("a", 5)
         nc.createVariable("v", "f8", ("a",))[:] = values
     layout = read_layout(path)
-    assert layout.begins["v"] > 3 * FIRST_READ
+    assert layout.begins["v"] > 5 * FIRST_READ
     raw = path.read_bytes()[layout.begins["v"] : layout.begins["v"] + 40]
     np.testing.assert_array_equal(np.frombuffer(raw, ">f8"), values)  # where netCDF-C put the data
 

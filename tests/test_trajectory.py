@@ -368,6 +368,33 @@ def test_open_trajectories_indexes_the_file_as_netcdf_c_reads_it_transposed(tmp_
     chunked.close()
 
 
+def test_open_trajectories_puts_trajectory_and_obs_first_in_every_variable(tmp_path):
+    import netCDF4
+
+    rng = np.random.default_rng(12)
+    n, k = 7, 3
+    path = tmp_path / "t.nc"
+    with TrajectoryWriter(path, n) as w:
+        for j in range(k):
+            w.append(0.1 * j, rng.standard_normal((n, 3)), rng.standard_normal((n, 3)))
+    q = rng.standard_normal((k, n, 2))  # variables another tool added: (obs, trajectory, c) and (obs, c)
+    with netCDF4.Dataset(path, "a") as nc:
+        nc.createDimension("c", 2)
+        nc.createVariable("q", "f8", ("obs", "trajectory", "c"))[:] = q
+        nc.createVariable("s", "f8", ("obs", "c"))[:] = q[:, 0, :]
+    with open_trajectories(path) as ds:
+        assert ds["q"].dims == ("trajectory", "obs", "c") and ds["s"].dims == ("obs", "c")
+        np.testing.assert_array_equal(ds["q"].values, q.transpose(1, 0, 2))
+        np.testing.assert_array_equal(ds["s"].values, q[:, 0, :])
+        assert ds["x"].dims == ("trajectory", "obs")
+        assert ds.encoding["source"] == str(path) and ds.encoding["unlimited_dims"] == {"obs"}
+        assert ds["x"].encoding["original_shape"] == (k, n)  # the variable's shape in the file
+    # without a variable along obs, the dataset still opens (there is nothing to put first)
+    drop = ["time", "x", "y", "z", "vx", "vy", "vz", "q", "s"]
+    with open_trajectories(path, drop_variables=drop) as ds:
+        assert dict(ds.sizes) == {"trajectory": n}
+
+
 def _open_descriptors(path) -> int:
     """This process's file descriptors open on ``path`` (Linux)."""
     fds = "/proc/self/fd"

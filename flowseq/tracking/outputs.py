@@ -609,6 +609,12 @@ class _Swapped(BackendArray):
         return np.asarray(self._variable[key[::-1]].values).T
 
 
+def _order(dims: tuple) -> tuple:
+    """``dims`` as ``transpose("trajectory", "obs", ...)`` orders them."""
+    first = tuple(d for d in ("trajectory", "obs") if d in dims)
+    return first + tuple(d for d in dims if d not in first)
+
+
 def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """Open a trajectory file written by :func:`flowseq.track`, variables as ``(trajectory, obs)``.
 
@@ -636,8 +642,8 @@ def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     coords = xr.Coordinates({k: swapped.get(k, v) for k, v in ds.coords.variables.items()}, indexes=ds.xindexes)
     data_vars = {k: swapped.get(k, ds.variables[k]) for k in ds.data_vars}
     out = xr.Dataset(data_vars, coords=coords, attrs=ds.attrs)
-    if len(swapped) < sum(v.dims == ("obs", "trajectory") for v in ds.variables.values()):  # dask arrays
-        out = out.transpose("trajectory", "obs", ...)
+    if any(_order(v.dims) != v.dims for v in out.variables.values()):  # dask arrays, or more dimensions
+        out = out.transpose("trajectory", "obs", ..., missing_dims="ignore")
     out.encoding = ds.encoding
     out.set_close(ds.close)  # (the new dataset does not close the file by itself)
     return out
