@@ -209,3 +209,35 @@ def test_a_second_block_is_made_only_while_the_writer_holds_the_first(tmp_path, 
     np.testing.assert_array_equal(ds["x"].values, x[:, :, 0].T)
     np.testing.assert_array_equal(ds["vz"].values, v[:, :, 2].T)
     ds.close()
+
+
+def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct(tmp_path, monkeypatch):
+    from flowseq.tracking import record
+
+    n, k = 300, 7  # records of 8 + 48 * 300 bytes, one a block (flush_every=1)
+    writes = []
+    real_write = RecordFile.write
+
+    def write(self, block, direct=True):
+        writes.append((block.offset + block.k * block.layout.recsize, direct))
+        real_write(self, block, direct)
+
+    monkeypatch.setattr(RecordFile, "write", write)
+    rec = record.Recorder(
+        tmp_path / "t.nc", None, np.ones(n), np.ones(n), n_records=k, force=False, flush_every=1,
+        units=("m", "s"), attrs={},
+    )  # fmt: skip
+    layout = rec.writer._records.layout
+    monkeypatch.setattr(record, "PAGED_BYTES", layout.base + 3 * layout.recsize)  # the first three records
+    rng = np.random.default_rng(8)
+    x, v = rng.standard_normal((k, n, 3)), rng.standard_normal((k, n, 3))
+    for j in range(k):
+        rec.record(0.1 * j, x[j], v[j])
+    ds = rec.finish()
+    ends = [layout.base + (j + 1) * layout.recsize for j in range(k)]
+    # three through the page cache, then O_DIRECT, and the run's last block through the page cache again
+    assert writes == [(e, j >= 3 and j < k - 1) for j, e in enumerate(ends)]
+    np.testing.assert_array_equal(ds["x"].values, x[:, :, 0].T)
+    np.testing.assert_array_equal(ds["vy"].values, v[:, :, 1].T)
+    np.testing.assert_array_equal(ds["time"].values, 0.1 * np.arange(k))
+    ds.close()

@@ -14,12 +14,13 @@ with no copy at the end.  To a file, each state is copied (by
 :func:`flowseq.kernels.step.store_be`) into a block of the file's own bytes
 (:class:`flowseq.tracking.classic.RecordBlock`: big-endian records of a few
 MiB, a divisor of ``flush_every`` of them), and each full block goes to one
-writer thread (:class:`_Background`) that writes it with one pass, its whole
-pages with ``O_DIRECT``, while the stepping fills another block (a second
-one is made only if the first is still being written when the stepping
-needs it).  The file is synced every ``flush_every`` records; the run's
-last block goes through the page cache, the faster way once the stepping
-is over.  The writer's first error is raised in the stepping thread at the
+writer thread (:class:`_Background`) that writes it with one pass while
+the stepping fills another block (a second one is made only if the first is
+still being written when the stepping needs it): through the page cache
+within the file's first :data:`PAGED_BYTES` (the kernel writes them back
+after a short run), past them its whole pages with ``O_DIRECT``.  The file
+is synced every ``flush_every`` records; the run's last block goes through
+the page cache, the faster way once the stepping is over.  The writer's first error is raised in the stepping thread at the
 next record (or at the end).  VTK files are written by the same thread, one per
 record.  :meth:`Recorder.settle` waits until every state handed over is
 written, so a callback sees the files as a synchronous writer would leave
@@ -53,6 +54,12 @@ _QUEUE_SIZE = 4
 _FILE_BLOCKS = 2
 #: the largest block of records handed to the file's writer [bytes] (a block holds one record at least)
 _BLOCK_BYTES = 4 * 2**20
+#: the file's first bytes [bytes] go through the page cache, the rest with ``O_DIRECT``: the kernel writes
+#: a short run's file back after the run, while the disk's writes take CPU from the stepping (on the
+#: development VM, steal time: the host's work for the VM's disk).  A long run writes the rest directly, as
+#: it would pay the write back during the run anyway, and the page cache's copy on top.  Well under the
+#: kernel's own threshold for writing back in the background (10 % of the memory by default)
+PAGED_BYTES = 256 * 2**20
 
 
 def check_outputs(
@@ -232,8 +239,11 @@ class Recorder:
             j = j_or_exits
             t = block.time(j) if isinstance(block, _FileBlock) else block.times[j]
             self.vtk_writer.write(t, block.positions(j), block.velocities(j), self.radii)
-        else:  # a block of the trajectory file (the run's last: nothing to share the CPU with), then the file synced
-            self.writer.append_records(block.records, j_or_exits, direct=what != "last")
+        else:  # a block of the trajectory file, then the file synced
+            # the run's last block has nothing to share the CPU with: the page cache, the faster way
+            records = block.records
+            direct = what != "last" and records.offset + records.k * records.layout.recsize > PAGED_BYTES
+            self.writer.append_records(records, j_or_exits, direct=direct)
 
     def _release(self, what: str, block: _Block | _FileBlock, _) -> None:
         """After a block is written (or dropped after an error): the stepping may fill it again."""

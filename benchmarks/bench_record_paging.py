@@ -1,0 +1,94 @@
+"""Benchmark: a track run's file through the page cache or with ``O_DIRECT``, and the steal time of each.
+
+Three runs interleaved, ``rounds`` times, on the steady field of
+``bench_track.py``: recording none; recording every step to a file with
+``O_DIRECT`` (past netCDF-C's first read; the run's last block through the
+page cache); the same through the page cache (what the recorder does for a
+file's first :data:`flowseq.tracking.record.PAGED_BYTES`).  Prints each run's
+time and the ticks (10 ms, all CPUs) ``/proc/stat`` counts as user, system
+and steal time (on a VM: the host's work, such as the VM's disk writes),
+then the median and best of each over recording none.  The file system is
+synced, untimed, before each run: the page cache's write back happens after
+the run it belongs to, not in the next one.
+
+    python benchmarks/bench_record_paging.py [n_particles steps rounds]   # 100000 40 4
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+import bench_track as bt  # noqa: E402
+
+from flowseq import track  # noqa: E402
+from flowseq.tracking import record  # noqa: E402
+
+
+def _ticks() -> np.ndarray:
+    """user, nice, system, idle, iowait, irq, softirq, steal (Linux)."""
+    with open("/proc/stat") as fh:
+        return np.array([int(x) for x in fh.readline().split()[1:9]])
+
+
+def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
+    drag = bt.drags()["steady"]
+    pos, rad = bt.particles(n)
+    vel = drag.fluid_velocity(pos, time=0.0)
+    kw = dict(t_end=steps * bt.DT, dt=bt.DT)
+    real = record.Recorder._write
+
+    def direct_throughout(self, what, block, j):  # O_DIRECT from the first block on
+        if what == "vtk":
+            return real(self, what, block, j)
+        self.writer.append_records(block.records, j, direct=what != "last")
+
+    def paged_throughout(self, what, block, j):
+        if what == "vtk":
+            return real(self, what, block, j)
+        self.writer.append_records(block.records, j, direct=False)
+
+    print(f"{n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        target = Path(tmp) / "rec.nc"
+
+        def none():
+            track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)
+
+        def to_file():
+            track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
+
+        runs = {
+            "none": (none, real),
+            "O_DIRECT": (to_file, direct_throughout),
+            "page cache": (to_file, paged_throughout),
+        }
+        times: dict[str, list[float]] = {k: [] for k in runs}
+        for r in range(rounds + 1):  # the first round warms up
+            for name, (fn, write) in runs.items():
+                record.Recorder._write = write
+                target.unlink(missing_ok=True)
+                os.sync()
+                c0, t0 = _ticks(), time.perf_counter()
+                fn()
+                dt, d = time.perf_counter() - t0, _ticks() - c0
+                record.Recorder._write = real
+                if r:
+                    times[name].append(dt)
+                    print(f"  {name:10s} {dt * 1e3:7.0f} ms  ticks: user {d[0]:4d} system {d[2]:3d} steal {d[7]:3d}")
+    base = times["none"]
+    for name in ("O_DIRECT", "page cache"):
+        med = statistics.median(times[name]) / statistics.median(base)
+        print(f"{name:10s} / none: median {med:.3f}, best {min(times[name]) / min(base):.3f}")
+    print(f"load average {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main(*(int(a) for a in sys.argv[1:4]))
