@@ -67,19 +67,21 @@ _LIMITED = textwrap.dedent(
     """
     import resource, sys
     from flowseq.cli import main
-    warm = sys.argv[2:]
+    limit, direct, warm = int(sys.argv[1]), sys.argv[2] == "direct", sys.argv[3:]
+    if direct:  # O_DIRECT from the file's first page (small files go through the page cache otherwise)
+        import flowseq.tracking.classic, flowseq.tracking.record
+        flowseq.tracking.classic.OPEN_READ = flowseq.tracking.record.PAGED_BYTES = 0
     if warm[0] == "track":  # compile and cache the kernels before the limit (the cache is a file too)
         main(warm[:warm.index("-o")] + ["--t-end", "0.02"])
-    limit = int(sys.argv[1])
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-    sys.exit(main(sys.argv[2:]))
+    sys.exit(main(warm))
     """
 )
 
 
-def _run_limited(tmp_path: Path, limit: int, *argv: str) -> subprocess.CompletedProcess:
+def _run_limited(tmp_path: Path, limit: int, *argv: str, direct: bool = False) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-c", _LIMITED, str(limit), *argv],
+        [sys.executable, "-c", _LIMITED, str(limit), "direct" if direct else "cached", *argv],
         cwd=tmp_path,
         env=_env(),
         capture_output=True,
@@ -102,11 +104,12 @@ def test_convert_under_a_file_size_limit(tmp_path, suffix):
     assert os.listdir(out) == []  # no partial target, no temporary
 
 
-def test_track_under_a_file_size_limit_keeps_complete_records(tmp_path):
+@pytest.mark.parametrize("direct", [False, True], ids=["page-cache", "o-direct"])
+def test_track_under_a_file_size_limit_keeps_complete_records(tmp_path, direct):
     field = _field_file(tmp_path / "u.nc", np.zeros(GRID.shape + (3,)))
     args = ["track", str(field), "--fluid_viscosity", "1e-6", "--fluid_density", "1000", "-n", "200"]
     args += ["--t-end", "5", "--dt", "0.01", "-q", "-o", "tracks.nc"]
-    proc = _run_limited(tmp_path, 300_000, *args)
+    proc = _run_limited(tmp_path, 300_000, *args, direct=direct)
     assert proc.returncode == 2, proc.stderr  # no segmentation fault when the writer is collected
     line = _one_error_line(proc.stderr, "writing tracks.nc.part failed: file too large", "kept in tracks.nc.part")
     kept = int(line.split("the ")[-1].split(" complete")[0])
