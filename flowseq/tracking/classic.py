@@ -431,8 +431,11 @@ class RecordFile:
         system takes it), but those :func:`_direct_ranges` leaves out: no CPU
         copies them, but the disk's speed limits the
         write (1.4 GB/s on the development VM).  Without, everything goes
-        through the page cache, in pieces (4 GB/s there, taking the CPU): the
-        faster way when no other work shares the CPU, as for a run's last block.
+        through the page cache, in pieces (4 GB/s there, taking the CPU), and
+        the kernel writes it to disk later: the faster way when no other work
+        shares the CPU (a run's last block), or when the disk's writes would
+        take CPU time of their own, as on a VM (a run's first
+        :data:`flowseq.tracking.record.PAGED_BYTES`).
         """
         start, end = block.offset, block.offset + block.k * self.layout.recsize
         origin = start - block.lead  # the file's byte at the buffer's byte 0

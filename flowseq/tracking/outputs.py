@@ -348,8 +348,8 @@ class TrajectoryWriter:
         The block must start at the next observation (:attr:`n_put`); it is
         written before ``append_records`` returns (the caller may then fill
         it again), and synced as :meth:`append` would.  ``direct=False``
-        writes it through the page cache, which takes CPU but is faster when
-        nothing else wants the CPU (see :meth:`RecordFile.write`).
+        writes it through the page cache, which takes CPU but leaves the disk's
+        writes for later (see :meth:`RecordFile.write`).
         """
         self._set_exits(exit_time)
         self._check_open()
