@@ -8,8 +8,11 @@ file's first :data:`flowseq.tracking.record.PAGED_BYTES`).  Prints each run's
 time and the ticks (10 ms, all CPUs) ``/proc/stat`` counts as user, system
 and steal time (on a VM: the host's work, such as the VM's disk writes),
 then the median and best of each over recording none.  The file system is
-synced, untimed, before each run: the page cache's write back happens after
-the run it belongs to, not in the next one.
+synced, untimed, before each run and before the file of the run before is
+removed: the page cache's write back happens after the run it belongs to
+(as it would after a user's run), not in the next one, and not never (a file
+removed with its pages dirty is never written).  Warns when the folder's
+file system takes no ``O_DIRECT`` (tmpfs): the two ways are then the same.
 
     python benchmarks/bench_record_paging.py [n_particles steps rounds]   # 100000 40 4
 """
@@ -58,6 +61,10 @@ def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
     print(f"{n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         target = Path(tmp) / "rec.nc"
+        try:
+            os.close(os.open(Path(tmp) / "probe", os.O_CREAT | os.O_WRONLY | os.O_DIRECT))
+        except OSError:
+            print(f"warning: {tmp} takes no O_DIRECT: both ways go through the page cache")
 
         def none():
             track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)
@@ -73,13 +80,15 @@ def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
         times: dict[str, list[float]] = {k: [] for k in runs}
         for r in range(rounds + 1):  # the first round warms up
             for name, (fn, write) in runs.items():
-                record.Recorder._write = write
+                os.sync()  # the run before written back, then removed
                 target.unlink(missing_ok=True)
-                os.sync()
-                c0, t0 = _ticks(), time.perf_counter()
-                fn()
-                dt, d = time.perf_counter() - t0, _ticks() - c0
-                record.Recorder._write = real
+                record.Recorder._write = write
+                try:
+                    c0, t0 = _ticks(), time.perf_counter()
+                    fn()
+                    dt, d = time.perf_counter() - t0, _ticks() - c0
+                finally:
+                    record.Recorder._write = real
                 if r:
                     times[name].append(dt)
                     print(f"  {name:10s} {dt * 1e3:7.0f} ms  ticks: user {d[0]:4d} system {d[2]:3d} steal {d[7]:3d}")

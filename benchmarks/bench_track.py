@@ -114,14 +114,17 @@ def _timings(fns: dict, repeat: int = 3, before: dict | None = None) -> dict:
     Each call starts with the page cache clean (``os.sync``, untimed): the
     kernel writes dirty pages back 30 s after they were written, and the
     bytes an earlier call wrote would otherwise go to disk during a later one.
+    The sync comes before ``before[k]()``: a file removed with its pages
+    still dirty would never be written at all (a run's write back, left to
+    the kernel after the run, is done here, between runs).
     """
     times = {k: [] for k in fns}
     for _ in range(repeat):  # interleaved: a shared machine slows all of them alike
         for k, fn in fns.items():
-            if before and k in before:
-                before[k]()
             if hasattr(os, "sync"):
                 os.sync()
+            if before and k in before:
+                before[k]()
             t0 = time.perf_counter()
             fn()
             times[k].append(time.perf_counter() - t0)

@@ -212,7 +212,7 @@ def test_a_second_block_is_made_only_while_the_writer_holds_the_first(tmp_path, 
 
 
 def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct(tmp_path, monkeypatch):
-    from flowseq.tracking import record
+    from flowseq.tracking import classic, record
 
     n, k = 300, 7  # records of 8 + 48 * 300 bytes, one a block (flush_every=1)
     writes = []
@@ -222,12 +222,23 @@ def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct
         writes.append((block.offset + block.k * block.layout.recsize, direct))
         real_write(self, block, direct)
 
+    direct_bytes = []
+    real_direct = RecordFile._write_direct
+
+    def write_direct(self, data, origin, a, b):
+        end = real_direct(self, data, origin, a, b)
+        direct_bytes.append(end - a)
+        return end
+
     monkeypatch.setattr(RecordFile, "write", write)
+    monkeypatch.setattr(RecordFile, "_write_direct", write_direct)
+    monkeypatch.setattr(classic, "OPEN_READ", 0)  # O_DIRECT from the first page: this small file mixes both ways
     rec = record.Recorder(
         tmp_path / "t.nc", None, np.ones(n), np.ones(n), n_records=k, force=False, flush_every=1,
         units=("m", "s"), attrs={},
     )  # fmt: skip
     layout = rec.writer._records.layout
+    takes_direct = rec.writer._records.direct_fd >= 0  # (tmpfs takes no O_DIRECT)
     monkeypatch.setattr(record, "PAGED_BYTES", layout.base + 3 * layout.recsize)  # the first three records
     rng = np.random.default_rng(8)
     x, v = rng.standard_normal((k, n, 3)), rng.standard_normal((k, n, 3))
@@ -237,6 +248,8 @@ def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct
     ends = [layout.base + (j + 1) * layout.recsize for j in range(k)]
     # three through the page cache, then O_DIRECT, and the run's last block through the page cache again
     assert writes == [(e, j >= 3 and j < k - 1) for j, e in enumerate(ends)]
+    if takes_direct:  # the three blocks' whole pages
+        assert sum(direct_bytes) >= 3 * (layout.recsize - 2 * classic.ALIGN)
     np.testing.assert_array_equal(ds["x"].values, x[:, :, 0].T)
     np.testing.assert_array_equal(ds["vy"].values, v[:, :, 1].T)
     np.testing.assert_array_equal(ds["time"].values, 0.1 * np.arange(k))

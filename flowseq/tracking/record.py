@@ -16,12 +16,13 @@ with no copy at the end.  To a file, each state is copied (by
 MiB, a divisor of ``flush_every`` of them), and each full block goes to one
 writer thread (:class:`_Background`) that writes it with one pass while
 the stepping fills another block (a second one is made only if the first is
-still being written when the stepping needs it): through the page cache
-within the file's first :data:`PAGED_BYTES` (the kernel writes them back
-after a short run), past them its whole pages with ``O_DIRECT``.  The file
-is synced every ``flush_every`` records; the run's last block goes through
-the page cache, the faster way once the stepping is over.  The writer's first error is raised in the stepping thread at the
-next record (or at the end).  VTK files are written by the same thread, one per
+still being written when the stepping needs it): a block that ends within
+the file's first :data:`PAGED_BYTES` through the page cache (the kernel
+writes them back after a short run), a later one its whole pages with
+``O_DIRECT``.  The file is synced every ``flush_every`` records; the run's
+last block goes through the page cache, the faster way once the stepping is
+over.  The writer's first error is raised in the stepping thread at the next
+record (or at the end).  VTK files are written by the same thread, one per
 record.  :meth:`Recorder.settle` waits until every state handed over is
 written, so a callback sees the files as a synchronous writer would leave
 them.
@@ -58,7 +59,8 @@ _BLOCK_BYTES = 4 * 2**20
 #: a short run's file back after the run, while the disk's writes take CPU from the stepping (on the
 #: development VM, steal time: the host's work for the VM's disk).  A long run writes the rest directly, as
 #: it would pay the write back during the run anyway, and the page cache's copy on top.  Well under the
-#: kernel's own threshold for writing back in the background (10 % of the memory by default)
+#: kernel's own threshold for writing back in the background (10 % of the memory by default) on a machine of
+#: a few GB or more
 PAGED_BYTES = 256 * 2**20
 
 
