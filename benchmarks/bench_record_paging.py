@@ -46,17 +46,10 @@ def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
     pos, rad = bt.particles(n)
     vel = drag.fluid_velocity(pos, time=0.0)
     kw = dict(t_end=steps * bt.DT, dt=bt.DT)
-    real = record.Recorder._write
-
-    def direct_throughout(self, what, block, j):  # O_DIRECT from the first block on
-        if what == "vtk":
-            return real(self, what, block, j)
-        self.writer.append_records(block.records, j, direct=what != "last")
-
-    def paged_throughout(self, what, block, j):
-        if what == "vtk":
-            return real(self, what, block, j)
-        self.writer.append_records(block.records, j, direct=False)
+    real = record.PAGED_BYTES
+    # the recorder's own rule (Recorder._write) with the threshold at 0 or past any file: O_DIRECT
+    # from the first block on (past netCDF-C's first read), or the page cache throughout
+    throughout = {"none": real, "O_DIRECT": 0, "page cache": 2**62}
 
     print(f"{n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -72,23 +65,19 @@ def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
         def to_file():
             track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
 
-        runs = {
-            "none": (none, real),
-            "O_DIRECT": (to_file, direct_throughout),
-            "page cache": (to_file, paged_throughout),
-        }
+        runs = {"none": none, "O_DIRECT": to_file, "page cache": to_file}
         times: dict[str, list[float]] = {k: [] for k in runs}
         for r in range(rounds + 1):  # the first round warms up
-            for name, (fn, write) in runs.items():
+            for name, fn in runs.items():
                 os.sync()  # the run before written back, then removed
                 target.unlink(missing_ok=True)
-                record.Recorder._write = write
+                record.PAGED_BYTES = throughout[name]
                 try:
                     c0, t0 = _ticks(), time.perf_counter()
                     fn()
                     dt, d = time.perf_counter() - t0, _ticks() - c0
                 finally:
-                    record.Recorder._write = real
+                    record.PAGED_BYTES = real
                 if r:
                     times[name].append(dt)
                     print(f"  {name:10s} {dt * 1e3:7.0f} ms  ticks: user {d[0]:4d} system {d[2]:3d} steal {d[7]:3d}")

@@ -347,6 +347,11 @@ class RecordBlock:
         self.lead = self.offset % ALIGN
         self.k = 0
 
+    @property
+    def end(self) -> int:
+        """The file's byte after the block's ``k`` records."""
+        return self.offset + self.k * self.layout.recsize
+
     def _byte(self, j: int, name: str) -> int:
         """Where variable ``name`` of record ``j`` is in the buffer."""
         if not 0 <= j < self.capacity:
@@ -437,7 +442,7 @@ class RecordFile:
         take CPU time of their own, as on a VM (a run's first
         :data:`flowseq.tracking.record.PAGED_BYTES`).
         """
-        start, end = block.offset, block.offset + block.k * self.layout.recsize
+        start, end = block.offset, block.end
         origin = start - block.lead  # the file's byte at the buffer's byte 0
         data = memoryview(block.bytes)
         pos = start  # written up to here

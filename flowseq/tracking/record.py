@@ -243,9 +243,8 @@ class Recorder:
             self.vtk_writer.write(t, block.positions(j), block.velocities(j), self.radii)
         else:  # a block of the trajectory file, then the file synced
             # the run's last block has nothing to share the CPU with: the page cache, the faster way
-            records = block.records
-            direct = what != "last" and records.offset + records.k * records.layout.recsize > PAGED_BYTES
-            self.writer.append_records(records, j_or_exits, direct=direct)
+            direct = what != "last" and block.records.end > PAGED_BYTES
+            self.writer.append_records(block.records, j_or_exits, direct=direct)
 
     def _release(self, what: str, block: _Block | _FileBlock, _) -> None:
         """After a block is written (or dropped after an error): the stepping may fill it again."""
