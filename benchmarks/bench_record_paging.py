@@ -3,8 +3,10 @@
 Three runs interleaved, ``rounds`` times, on the steady field of
 ``bench_track.py``: recording none; recording every step to a file with
 ``O_DIRECT`` (past netCDF-C's first read; the run's last block through the
-page cache); the same through the page cache (what the recorder does for a
-file's first :data:`flowseq.tracking.record.PAGED_BYTES`).  Prints each run's
+page cache); the same through the page cache (what the recorder does for as
+much of a file as the kernel leaves dirty without writing back in the
+background, :func:`flowseq._writeback.dirty_budget`, printed: all of these
+runs' files on a machine with a few GB of memory).  Prints each run's
 time and the ticks (10 ms, all CPUs) ``/proc/stat`` counts as user, system
 and steal time (on a VM: the host's work, such as the VM's disk writes),
 then the median and best of each over recording none.  The file system is
@@ -32,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import bench_track as bt  # noqa: E402
 
 from flowseq import track  # noqa: E402
+from flowseq._writeback import dirty_budget  # noqa: E402
 from flowseq.tracking import record  # noqa: E402
 
 
@@ -52,6 +55,9 @@ def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
     throughout = {"none": real, "O_DIRECT": 0, "page cache": 2**62}
 
     print(f"{n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"the recorder's page cache budget here: {dirty_budget() / 2**20:.0f} MiB; a file {(steps + 1) * n * 48 / 2**20:.0f} MiB"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         target = Path(tmp) / "rec.nc"
         try:

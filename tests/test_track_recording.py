@@ -211,19 +211,18 @@ def test_a_second_block_is_made_only_while_the_writer_holds_the_first(tmp_path, 
     ds.close()
 
 
-def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct(tmp_path, monkeypatch):
-    from flowseq.tracking import classic, record
+@pytest.fixture
+def block_writes(monkeypatch):
+    """``(writes, direct_bytes)``: each block written, ``(its end in the file, direct)``, and the bytes
+    written with ``O_DIRECT`` (from the file's first page on: ``OPEN_READ = 0``)."""
+    from flowseq.tracking import classic
 
-    n, k = 300, 7  # records of 8 + 48 * 300 bytes, one a block (flush_every=1)
-    writes = []
-    real_write = RecordFile.write
+    writes, direct_bytes = [], []
+    real_write, real_direct = RecordFile.write, RecordFile._write_direct
 
     def write(self, block, direct=True):
         writes.append((block.offset + block.k * block.layout.recsize, direct))
         real_write(self, block, direct)
-
-    direct_bytes = []
-    real_direct = RecordFile._write_direct
 
     def write_direct(self, data, origin, a, b):
         end = real_direct(self, data, origin, a, b)
@@ -232,7 +231,15 @@ def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct
 
     monkeypatch.setattr(RecordFile, "write", write)
     monkeypatch.setattr(RecordFile, "_write_direct", write_direct)
-    monkeypatch.setattr(classic, "OPEN_READ", 0)  # O_DIRECT from the first page: this small file mixes both ways
+    monkeypatch.setattr(classic, "OPEN_READ", 0)  # O_DIRECT from the first page: a small file mixes both ways
+    return writes, direct_bytes
+
+
+def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct(tmp_path, monkeypatch, block_writes):
+    from flowseq.tracking import classic, record
+
+    n, k = 300, 7  # records of 8 + 48 * 300 bytes, one a block (flush_every=1)
+    writes, direct_bytes = block_writes
     rec = record.Recorder(
         tmp_path / "t.nc", None, np.ones(n), np.ones(n), n_records=k, force=False, flush_every=1,
         units=("m", "s"), attrs={},
@@ -254,3 +261,27 @@ def test_a_runs_first_bytes_go_through_the_page_cache_and_the_rest_with_o_direct
     np.testing.assert_array_equal(ds["vy"].values, v[:, :, 1].T)
     np.testing.assert_array_equal(ds["time"].values, 0.1 * np.arange(k))
     ds.close()
+
+
+@pytest.mark.parametrize("budget", [0, 2**62])
+def test_by_default_the_page_cache_takes_what_the_kernel_leaves_dirty_without_writing_back(
+    tmp_path, monkeypatch, block_writes, budget
+):
+    from flowseq.tracking import record
+
+    n, k = 300, 5
+    writes, _ = block_writes
+    assert record.PAGED_BYTES is None  # the default: the kernel's budget, read when the file is made
+    asked = []
+    monkeypatch.setattr(record, "dirty_budget", lambda: asked.append(1) or budget)
+    rec = record.Recorder(
+        tmp_path / "t.nc", None, np.ones(n), np.ones(n), n_records=k, force=False, flush_every=1,
+        units=("m", "s"), attrs={},
+    )  # fmt: skip
+    x = np.random.default_rng(9).standard_normal((k, n, 3))
+    for j in range(k):
+        rec.record(0.1 * j, x[j], x[j])
+    rec.finish().close()
+    assert asked == [1]  # once a run
+    # no budget: every block but the run's last with O_DIRECT; a budget past the file: none
+    assert [direct for _, direct in writes] == [budget == 0 and j < k - 1 for j in range(k)]

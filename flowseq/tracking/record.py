@@ -17,9 +17,9 @@ MiB, a divisor of ``flush_every`` of them), and each full block goes to one
 writer thread (:class:`_Background`) that writes it with one pass while
 the stepping fills another block (a second one is made only if the first is
 still being written when the stepping needs it): a block that ends within
-the file's first :data:`PAGED_BYTES` through the page cache (the kernel
-writes them back after a short run), a later one its whole pages with
-``O_DIRECT``.  The file is synced every ``flush_every`` records; the run's
+the file's first :data:`PAGED_BYTES` through the page cache (as much as
+the kernel leaves dirty without writing back in the background: it writes
+them back after the run), a later one its whole pages with ``O_DIRECT``.  The file is synced every ``flush_every`` records; the run's
 last block goes through the page cache, the faster way once the stepping is
 over.  The writer's first error is raised in the stepping thread at the next
 record (or at the end).  VTK files are written by the same thread, one per
@@ -39,6 +39,7 @@ import numpy as np
 import xarray as xr
 
 from .._memory import prefaulted
+from .._writeback import dirty_budget
 from ..errors import WriteError
 from ..kernels import step as _ks
 from .classic import RecordBlock
@@ -55,13 +56,15 @@ _QUEUE_SIZE = 4
 _FILE_BLOCKS = 2
 #: the largest block of records handed to the file's writer [bytes] (a block holds one record at least)
 _BLOCK_BYTES = 4 * 2**20
-#: the file's first bytes [bytes] go through the page cache, the rest with ``O_DIRECT``: the kernel writes
-#: a short run's file back after the run, while the disk's writes take CPU from the stepping (on the
-#: development VM, steal time: the host's work for the VM's disk).  A long run writes the rest directly, as
-#: it would pay the write back during the run anyway, and the page cache's copy on top.  Well under the
-#: kernel's own threshold for writing back in the background (10 % of the memory by default) on a machine of
-#: a few GB or more
-PAGED_BYTES = 256 * 2**20
+#: the file's first bytes [bytes] that go through the page cache, the rest with ``O_DIRECT``; None (the
+#: default): as many as the kernel leaves dirty without writing back in the background while the run goes
+#: on (:func:`flowseq._writeback.dirty_budget`, read when the file is made: half the threshold, less what
+#: is dirty already; 1.2 GB on the 24 GB development VM).  Through the page cache, a write is a copy and
+#: the kernel writes the file back after the run; with ``O_DIRECT`` no CPU copies it, but the disk's
+#: writes happen during the run, and on a VM they take CPU time from the stepping (steal time: the host's
+#: work for the VM's disk).  Past the budget the kernel would write back during the run anyway: then
+#: ``O_DIRECT`` saves the copy
+PAGED_BYTES: int | None = None
 
 
 def check_outputs(
@@ -231,6 +234,7 @@ class Recorder:
             self._block: _Block | _FileBlock | None = None
             self._handed = 0  # records handed to the writer thread
             self._n_records = n_records
+            self._paged = dirty_budget()  # the file's first bytes through the page cache (PAGED_BYTES)
         else:
             self._block = _Block(n_records, n, components)  # the whole run
         has_files = self.writer is not None or self.vtk_writer is not None
@@ -243,7 +247,8 @@ class Recorder:
             self.vtk_writer.write(t, block.positions(j), block.velocities(j), self.radii)
         else:  # a block of the trajectory file, then the file synced
             # the run's last block has nothing to share the CPU with: the page cache, the faster way
-            direct = what != "last" and block.records.end > PAGED_BYTES
+            paged = self._paged if PAGED_BYTES is None else PAGED_BYTES
+            direct = what != "last" and block.records.end > paged
             self.writer.append_records(block.records, j_or_exits, direct=direct)
 
     def _release(self, what: str, block: _Block | _FileBlock, _) -> None:
