@@ -33,8 +33,9 @@ shared: the load average is printed before and after.
 
     python benchmarks/bench_track.py                # all of it
     python benchmarks/bench_track.py --warm-memory  # the same, glibc keeping freed memory (see below)
-    python benchmarks/bench_track.py --recording    # only rec nc/none at 1e5 and 1e6 (short and long runs), best of 5
-                                                    # and the median of the 5 rounds' ratios
+    python benchmarks/bench_track.py --recording [rounds]  # only rec nc/none at 1e5 and 1e6 (short and long
+                                                    # runs): the median of 5 (or rounds) ABBA rounds' ratios, the
+                                                    # best, and the A/A ratio of the runs recording none
     python benchmarks/bench_track.py --threads      # (internal) one thread-scaling run
 
 On the development VM a transparent huge page costs 10-14 ms/MB the first
@@ -320,19 +321,27 @@ def main() -> None:
 
 
 def recording(repeat: int = 5) -> None:
-    """``--recording``: only recording every step to a file / none, interleaved, at 1e5 and 1e6 particles.
+    """``--recording``: only recording every step to a file / none, at 1e5 and 1e6 particles, in ABBA rounds.
 
-    Fewer runs between the two it compares than in the whole benchmark (no
-    raw writes, no in-memory recording filling memory in between), repeated
-    ``repeat`` times, best of each.  Each size runs a short and a 5 times
-    longer run: the difference of the two is the steps alone, so the ratio
-    of those differences (``per step``) is rec nc/none on a step (printed
-    beside the time of a step recording none), and what is left of the
-    short run's difference (``per run``) is recording's cost once per run:
-    making the file, writing the last block, opening the result.
+    Each round runs none, to a file, to a file, none, back to back (fewer
+    runs between the two it compares than in the whole benchmark: no raw
+    writes, no in-memory recording filling memory in between); its ratio is
+    the two runs to a file over the two recording none, which cancels a drift
+    of the machine's speed within the round.  Printed: the median of the
+    ``repeat`` rounds' ratios (and their range), the best run to a file over
+    the best recording none, and the same median for the round's second run
+    recording none over its first (A/A, the same work twice): how far two
+    runs of one kind differ on the machine at that moment, the noise a ratio
+    stands in.  Each size runs a short and a 5 times longer run: the
+    difference of the two is the steps alone, so the ratio of those
+    differences (``per step``, from the rounds' medians) is rec nc/none on a
+    step (printed beside the time of a step recording none), and what is
+    left of the short run's difference (``per run``) is recording's cost
+    once per run: making the file, writing the last block, opening the result.
     """
     all_drags = drags()
     print(f"load average {os.getloadavg()[0]:.2f}")
+    abba = (("none", "a"), ("nc", "a"), ("nc", "b"), ("none", "b"))
     with tempfile.TemporaryDirectory() as tmp:
         target = Path(tmp) / "rec.nc"
         for n, short in ((100_000, 20), (1_000_000, 4)):
@@ -342,27 +351,34 @@ def recording(repeat: int = 5) -> None:
                 fns = {}
                 for steps in (short, 5 * short):
                     kw = dict(t_end=steps * DT, dt=DT)
-                    fns[("none", steps)] = lambda kw=kw: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)
-                    fns[("nc", steps)] = lambda kw=kw: track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
-                for fn in fns.values():  # warm up
+                    none = lambda kw=kw: track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)  # noqa: E731
+                    nc = lambda kw=kw: track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()  # noqa: E731
+                    for kind, leg in abba:
+                        fns[(kind, steps, leg)] = none if kind == "none" else nc
+                for steps in (short, 5 * short):  # warm up
                     target.unlink(missing_ok=True)
-                    fn()
+                    fns[("nc", steps, "a")]()
+                    fns[("none", steps, "a")]()
                 remove = {key: lambda: target.unlink(missing_ok=True) for key in fns if key[0] == "nc"}
-                times = _timings(fns, repeat, before=remove)
-                b = {k: min(t) for k, t in times.items()}
+                times = {k: np.array(t) for k, t in _timings(fns, repeat, before=remove).items()}
+                median = {}
                 for steps in (short, 5 * short):
-                    none, nc = b[("none", steps)], b[("nc", steps)]
-                    # each round's two runs follow each other: the median of their ratios is the typical
-                    # cost, less sensitive than the best of each to one lucky run of either
-                    pairs = np.median(np.divide(times[("nc", steps)], times[("none", steps)]))
+                    none_a, none_b = times[("none", steps, "a")], times[("none", steps, "b")]
+                    nc_a, nc_b = times[("nc", steps, "a")], times[("nc", steps, "b")]
+                    ratios, aa = (nc_a + nc_b) / (none_a + none_b), none_b / none_a
+                    best = min(nc_a.min(), nc_b.min()) / min(none_a.min(), none_b.min())
+                    median[steps] = (np.median(none_a + none_b) / 2, np.median(nc_a + nc_b) / 2)
                     print(
-                        f"{name:10s} {n:8d} x {steps:3d} steps: none {none * 1e3:7.1f} ms  to a file {nc * 1e3:7.1f} ms  "
-                        f"rec nc/none {nc / none:.2f} (median of the {repeat} rounds' ratios {pairs:.2f})"
+                        f"{name:10s} {n:8d} x {steps:3d} steps: none {median[steps][0] * 1e3:7.1f} ms  "
+                        f"to a file {median[steps][1] * 1e3:7.1f} ms (medians)  rec nc/none: median of "
+                        f"{repeat} rounds {np.median(ratios):.3f} ({ratios.min():.2f}-{ratios.max():.2f}), best "
+                        f"{best:.2f};  none/none (A/A) {np.median(aa):.3f} ({aa.min():.2f}-{aa.max():.2f})"
                     )
                 long = 5 * short
-                per_step = (b[("nc", long)] - b[("nc", short)]) / (b[("none", long)] - b[("none", short)])
-                step = (b[("none", long)] - b[("none", short)]) / (long - short)
-                per_run = b[("nc", short)] - b[("none", short)] - short * (per_step - 1) * step
+                (none_s, nc_s), (none_l, nc_l) = median[short], median[long]
+                per_step = (nc_l - nc_s) / (none_l - none_s)
+                step = (none_l - none_s) / (long - short)
+                per_run = nc_s - none_s - short * (per_step - 1) * step
                 print(
                     f"{name:10s} {n:8d}   per step: rec nc/none {per_step:.2f} (a step recording none: {step * 1e3:.1f} ms); "
                     f"per run: {per_run * 1e3:+.1f} ms"
@@ -378,6 +394,7 @@ if __name__ == "__main__":
     if "--threads" in sys.argv:
         thread_run()
     elif "--recording" in sys.argv:
-        recording()
+        after = sys.argv[sys.argv.index("--recording") + 1 :]
+        recording(int(after[0]) if after and after[0].isdigit() else 5)
     else:
         main()
