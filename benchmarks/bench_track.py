@@ -332,7 +332,9 @@ def recording(repeat: int = 5) -> None:
     the best recording none, and the same median for the round's second run
     recording none over its first (A/A, the same work twice): how far two
     runs of one kind differ on the machine at that moment, the noise a ratio
-    stands in.  Each size runs a short and a 5 times longer run: the
+    stands in.  (The second follows a run that wrote a file, the first one
+    that did not: the A/A ratio also holds what a file's writing leaves to
+    the runs after it, such as the host's work for the disk after the sync.)  Each size runs a short and a 5 times longer run: the
     difference of the two is the steps alone, so the ratio of those
     differences (``per step``, from the rounds' medians) is rec nc/none on a
     step (printed beside the time of a step recording none), and what is
@@ -395,6 +397,6 @@ if __name__ == "__main__":
         thread_run()
     elif "--recording" in sys.argv:
         after = sys.argv[sys.argv.index("--recording") + 1 :]
-        recording(int(after[0]) if after and after[0].isdigit() else 5)
+        recording(max(1, int(after[0])) if after and after[0].isdigit() else 5)
     else:
         main()

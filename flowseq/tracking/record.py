@@ -216,6 +216,7 @@ class Recorder:
         self.writer = None
         self._free: queue.Queue | None = None  # the file's blocks not being written
         if output is not None:
+            self._paged = dirty_budget()  # the file's first bytes through the page cache (PAGED_BYTES)
             self.writer = TrajectoryWriter(
                 output,
                 n,
@@ -234,7 +235,6 @@ class Recorder:
             self._block: _Block | _FileBlock | None = None
             self._handed = 0  # records handed to the writer thread
             self._n_records = n_records
-            self._paged = dirty_budget()  # the file's first bytes through the page cache (PAGED_BYTES)
         else:
             self._block = _Block(n_records, n, components)  # the whole run
         has_files = self.writer is not None or self.vtk_writer is not None

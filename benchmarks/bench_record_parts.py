@@ -1,0 +1,113 @@
+"""Benchmark: where a track run recording every step to a file spends its time, part by part.
+
+Runs recording none and recording every step to a file, in turn, ``rounds``
+times, on a field of ``bench_track.py`` (steady or transient), and times the
+recorder's parts in the file runs (wrapping its methods in this process,
+``time.perf_counter`` and the thread's own CPU, ``time.thread_time``):
+making the file (``create``, inside ``init``), each record (``record``, of
+which the copy into the file's block, ``store``, and taking a block,
+``next block``), the end (``finish``, of which opening the result, ``open``),
+and the writer thread's CPU (``writer``), which shares the machine's cores
+with the stepping.  Prints the medians over the rounds, each as a share of
+the run recording none (the baseline), beside the difference of the two
+runs: what the parts do not account for is the stepping slowed by the
+recording's traffic through the memory and the caches, or by the
+machine.
+
+    python benchmarks/bench_record_parts.py [n_particles steps rounds field]   # 100000 20 5 steady
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+import bench_track as bt  # noqa: E402
+
+from flowseq import track  # noqa: E402
+from flowseq.tracking import outputs, record  # noqa: E402
+
+#: (owner, method, part): the recorder's parts timed
+PARTS = (
+    (record.Recorder, "__init__", "init"),
+    (outputs.TrajectoryWriter, "__init__", "create"),
+    (record.Recorder, "record", "record"),
+    (record._FileBlock, "store", "store"),
+    (record.Recorder, "_next_block", "next block"),
+    (record.Recorder, "finish", "finish"),
+    (record, "open_trajectories", "open"),
+    (record.Recorder, "_write", "writer"),
+)
+
+
+def _timed(fn, part: str, acc: dict):
+    def timed(*args, **kwargs):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[part] += (time.thread_time() - c0) if part == "writer" else (time.perf_counter() - t0)
+
+    return timed
+
+
+def main(n: int = 100_000, steps: int = 20, rounds: int = 5, field: str = "steady") -> None:
+    drag = bt.drags()[field]
+    pos, rad = bt.particles(n)
+    vel = drag.fluid_velocity(pos, time=0.0)
+    kw = dict(t_end=steps * bt.DT, dt=bt.DT)
+    acc: dict[str, float] = collections.defaultdict(float)
+    real = [(owner, name, getattr(owner, name)) for owner, name, _ in PARTS]
+    for owner, name, part in PARTS:
+        setattr(owner, name, _timed(getattr(owner, name), part, acc))
+    print(f"{field}, {n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
+    runs: dict[str, list[float]] = {"none": [], "file": []}
+    parts: dict[str, list[float]] = collections.defaultdict(list)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            target = Path(tmp) / "rec.nc"
+            for r in range(rounds + 1):  # the first round warms up
+                for kind in runs:
+                    os.sync()  # the run before written back, then removed (see bench_track._timings)
+                    target.unlink(missing_ok=True)
+                    acc.clear()
+                    t0 = time.perf_counter()
+                    if kind == "none":
+                        track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)
+                    else:
+                        track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
+                    if r:
+                        runs[kind].append(time.perf_counter() - t0)
+                        if kind == "file":
+                            for _, _, part in PARTS:
+                                parts[part].append(acc[part])
+    finally:
+        for owner, name, fn in real:
+            setattr(owner, name, fn)
+    none = statistics.median(runs["none"])
+    diff = statistics.median(f - b for f, b in zip(runs["file"], runs["none"]))
+    print(
+        f"recording none {none * 1e3:.1f} ms (median), to a file minus none {diff * 1e3:+.1f} ms ({diff / none:+.1%})"
+    )
+    for _, _, part in PARTS:
+        t = statistics.median(parts[part])
+        print(f"  {part:11s} {t * 1e3:7.1f} ms  {t / none:6.1%} of the run recording none")
+    main_thread = sum(statistics.median(parts[p]) for p in ("init", "record", "finish"))
+    writer = statistics.median(parts["writer"])
+    print(
+        f"  the stepping thread's parts {main_thread * 1e3:.1f} ms, the writer's CPU {writer * 1e3:.1f} ms; "
+        f"the difference not in them: {(diff - main_thread) * 1e3:+.1f} ms, less the writer's CPU on a second "
+        f"core shared with the stepping: {(diff - main_thread - writer / 2) * 1e3:+.1f} ms"
+    )
+    print(f"load average {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    main(*(int(a) for a in args[:3]), *args[3:4])
