@@ -7,10 +7,11 @@ recorder's parts in the file runs (wrapping its methods in this process,
 making the file (``create``, inside ``init``), each record (``record``, of
 which the copy into the file's block, ``store``, and taking a block,
 ``next block``), the end (``finish``, of which opening the result, ``open``),
-and the writer thread's CPU (``writer``), which shares the machine's cores
-with the stepping.  Prints the medians over the rounds, each as a share of
-the run recording none (the baseline), beside the difference of the two
-runs: what the parts do not account for is the stepping slowed by the
+and the writer thread's CPU (``writer``, which shares the machine's cores
+with the stepping, and ``writer, last block``, once the stepping is over:
+``finish`` waits for it).  Prints the medians over the rounds, less the same
+parts in the run recording none, each as a share of that run (the
+baseline), beside the difference of the two runs: what the parts do not account for is the stepping slowed by the
 recording's traffic through the memory and the caches, or by the
 machine.
 
@@ -52,7 +53,10 @@ def _timed(fn, part: str, acc: dict):
         try:
             return fn(*args, **kwargs)
         finally:
-            acc[part] += (time.thread_time() - c0) if part == "writer" else (time.perf_counter() - t0)
+            if part == "writer":  # the thread's CPU; the run's last block apart (the stepping is over then)
+                acc["writer, last block" if args[1] == "last" else part] += time.thread_time() - c0
+            else:
+                acc[part] += time.perf_counter() - t0
 
     return timed
 
@@ -63,13 +67,14 @@ def main(n: int = 100_000, steps: int = 20, rounds: int = 5, field: str = "stead
     vel = drag.fluid_velocity(pos, time=0.0)
     kw = dict(t_end=steps * bt.DT, dt=bt.DT)
     acc: dict[str, float] = collections.defaultdict(float)
-    real = [(owner, name, getattr(owner, name)) for owner, name, _ in PARTS]
-    for owner, name, part in PARTS:
-        setattr(owner, name, _timed(getattr(owner, name), part, acc))
+    names = [part for _, _, part in PARTS] + ["writer, last block"]
     print(f"{field}, {n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
     runs: dict[str, list[float]] = {"none": [], "file": []}
-    parts: dict[str, list[float]] = collections.defaultdict(list)
+    parts: dict[str, dict[str, list[float]]] = {kind: collections.defaultdict(list) for kind in runs}
+    real = [(owner, name, getattr(owner, name)) for owner, name, _ in PARTS]
     try:
+        for owner, name, part in PARTS:
+            setattr(owner, name, _timed(getattr(owner, name), part, acc))
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(tmp) / "rec.nc"
             for r in range(rounds + 1):  # the first round warms up
@@ -84,9 +89,8 @@ def main(n: int = 100_000, steps: int = 20, rounds: int = 5, field: str = "stead
                         track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
                     if r:
                         runs[kind].append(time.perf_counter() - t0)
-                        if kind == "file":
-                            for _, _, part in PARTS:
-                                parts[part].append(acc[part])
+                        for part in names:
+                            parts[kind][part].append(acc[part])
     finally:
         for owner, name, fn in real:
             setattr(owner, name, fn)
@@ -95,15 +99,15 @@ def main(n: int = 100_000, steps: int = 20, rounds: int = 5, field: str = "stead
     print(
         f"recording none {none * 1e3:.1f} ms (median), to a file minus none {diff * 1e3:+.1f} ms ({diff / none:+.1%})"
     )
-    for _, _, part in PARTS:
-        t = statistics.median(parts[part])
-        print(f"  {part:11s} {t * 1e3:7.1f} ms  {t / none:6.1%} of the run recording none")
-    main_thread = sum(statistics.median(parts[p]) for p in ("init", "record", "finish"))
-    writer = statistics.median(parts["writer"])
+    print("the file run's parts, less the same parts of the run recording none (whose recorder keeps two states):")
+    net = {part: statistics.median(parts["file"][part]) - statistics.median(parts["none"][part]) for part in names}
+    for part in names:
+        print(f"  {part:18s} {net[part] * 1e3:7.1f} ms  {net[part] / none:6.1%} of the run recording none")
+    stepping = net["init"] + net["record"] + net["finish"]  # finish waits for the last block
     print(
-        f"  the stepping thread's parts {main_thread * 1e3:.1f} ms, the writer's CPU {writer * 1e3:.1f} ms; "
-        f"the difference not in them: {(diff - main_thread) * 1e3:+.1f} ms, less the writer's CPU on a second "
-        f"core shared with the stepping: {(diff - main_thread - writer / 2) * 1e3:+.1f} ms"
+        f"  the stepping thread's parts {stepping * 1e3:.1f} ms, the writer's CPU while the stepping runs "
+        f"{net['writer'] * 1e3:.1f} ms; the difference not in the stepping thread's parts: {(diff - stepping) * 1e3:+.1f} ms, "
+        f"less half the writer's CPU (a second core shared with the stepping): {(diff - stepping - net['writer'] / 2) * 1e3:+.1f} ms"
     )
     print(f"load average {os.getloadavg()[0]:.2f}")
 

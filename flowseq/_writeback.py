@@ -4,9 +4,9 @@ Linux writes dirty pages back in the background once the system's dirty
 data passes ``vm.dirty_background_bytes``, or (when that is 0, the default)
 ``vm.dirty_background_ratio`` percent (10 by default) of the memory it
 counts as dirtyable: the free pages and the file cache, ``MemFree +
-Active(file) + Inactive(file)`` in ``/proc/meminfo`` (half of the threshold
-where writers are throttled, ``vm.dirty_ratio`` or ``vm.dirty_bytes``, if
-that is lower).  In a cgroup v2 with a limit (``memory.max`` or
+Active(file) + Inactive(file)`` in ``/proc/meminfo`` (or half the threshold
+where writers are throttled, ``vm.dirty_ratio`` or ``vm.dirty_bytes``,
+when it is not below that one).  In a cgroup v2 with a limit (``memory.max`` or
 ``memory.high``: a container's), the same share of the cgroup's room: its
 file cache and what it may still take (the limit less ``memory.current``,
 the least of it and its parents').  Data written under that threshold is
@@ -28,8 +28,8 @@ from pathlib import Path
 
 __all__ = ["FALLBACK_BYTES", "SETTINGS", "background_threshold", "dirty_budget"]
 
-#: the budget where the kernel's threshold cannot be read [bytes]: well under the default threshold
-#: of any machine with 3 GB of memory or more
+#: the budget where the kernel's threshold cannot be read [bytes] (the fixed value flowseq used before):
+#: half the default background threshold of a machine with 5 GB of free memory and file cache
 FALLBACK_BYTES = 256 * 2**20
 
 

@@ -439,8 +439,9 @@ class RecordFile:
         through the page cache, in pieces (4 GB/s there, taking the CPU), and
         the kernel writes it to disk later: the faster way when no other work
         shares the CPU (a run's last block), or when the disk's writes would
-        take CPU time of their own, as on a VM (a run's first
-        :data:`flowseq.tracking.record.PAGED_BYTES`).
+        take CPU time of their own, as on a VM (as much of a run's file as
+        the kernel leaves dirty without writing back during the run:
+        :func:`flowseq._writeback.dirty_budget`).
         """
         start, end = block.offset, block.end
         origin = start - block.lead  # the file's byte at the buffer's byte 0
