@@ -25,7 +25,6 @@ import os
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -72,21 +71,31 @@ def main(n: int = 100_000, steps: int = 40, rounds: int = 4) -> None:
             track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
 
         runs = {"none": none, "O_DIRECT": to_file, "page cache": to_file}
-        times: dict[str, list[float]] = {k: [] for k in runs}
-        for r in range(rounds + 1):  # the first round warms up
-            for name, fn in runs.items():
-                os.sync()  # the run before written back, then removed
-                target.unlink(missing_ok=True)
+        ticks: dict[str, list[np.ndarray]] = {k: [] for k in runs}
+
+        def switched(name: str):
+            def run():
                 record.PAGED_BYTES = throughout[name]
                 try:
-                    c0, t0 = _ticks(), time.perf_counter()
-                    fn()
-                    dt, d = time.perf_counter() - t0, _ticks() - c0
+                    c0 = _ticks()
+                    runs[name]()
+                    ticks[name].append(_ticks() - c0)
                 finally:
                     record.PAGED_BYTES = real
-                if r:
-                    times[name].append(dt)
-                    print(f"  {name:10s} {dt * 1e3:7.0f} ms  ticks: user {d[0]:4d} system {d[2]:3d} steal {d[7]:3d}")
+
+            return run
+
+        # bench_track's rounds (the file system synced, untimed, before each run and before the file of the
+        # run before is removed); the first round warms up
+        fns = {name: switched(name) for name in runs}
+        remove = {name: lambda: target.unlink(missing_ok=True) for name in runs}
+        times = {name: t[1:] for name, t in bt._timings(fns, rounds + 1, before=remove).items()}
+    for r in range(rounds):
+        for name in runs:
+            d = ticks[name][r + 1]
+            print(
+                f"  {name:10s} {times[name][r] * 1e3:7.0f} ms  ticks: user {d[0]:4d} system {d[2]:3d} steal {d[7]:3d}"
+            )
     base = times["none"]
     for name in ("O_DIRECT", "page cache"):
         med = statistics.median(times[name]) / statistics.median(base)

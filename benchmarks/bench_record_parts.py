@@ -69,28 +69,32 @@ def main(n: int = 100_000, steps: int = 20, rounds: int = 5, field: str = "stead
     acc: dict[str, float] = collections.defaultdict(float)
     names = [part for _, _, part in PARTS] + ["writer, last block"]
     print(f"{field}, {n} particles x {steps} steps, load average {os.getloadavg()[0]:.2f}")
-    runs: dict[str, list[float]] = {"none": [], "file": []}
-    parts: dict[str, dict[str, list[float]]] = {kind: collections.defaultdict(list) for kind in runs}
+    parts: dict[str, dict[str, list[float]]] = {kind: collections.defaultdict(list) for kind in ("none", "file")}
     real = [(owner, name, getattr(owner, name)) for owner, name, _ in PARTS]
     try:
         for owner, name, part in PARTS:
             setattr(owner, name, _timed(getattr(owner, name), part, acc))
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(tmp) / "rec.nc"
-            for r in range(rounds + 1):  # the first round warms up
-                for kind in runs:
-                    os.sync()  # the run before written back, then removed (see bench_track._timings)
-                    target.unlink(missing_ok=True)
+
+            def run(kind: str):
+                def timed_run():
                     acc.clear()
-                    t0 = time.perf_counter()
                     if kind == "none":
                         track(drag, pos, vel, rad, 2500.0, output_every=10**9, **kw)
                     else:
                         track(drag, pos, vel, rad, 2500.0, output=target, **kw).close()
-                    if r:
-                        runs[kind].append(time.perf_counter() - t0)
-                        for part in names:
-                            parts[kind][part].append(acc[part])
+                    for part in names:
+                        parts[kind][part].append(acc[part])
+
+                return timed_run
+
+            # bench_track's rounds (the file system synced, untimed, before each run and before the file of
+            # the run before is removed); the first round warms up
+            remove = {kind: lambda: target.unlink(missing_ok=True) for kind in ("none", "file")}
+            timings = bt._timings({kind: run(kind) for kind in remove}, rounds + 1, before=remove)
+            runs = {kind: t[1:] for kind, t in timings.items()}
+            parts = {kind: {part: t[1:] for part, t in by_part.items()} for kind, by_part in parts.items()}
     finally:
         for owner, name, fn in real:
             setattr(owner, name, fn)

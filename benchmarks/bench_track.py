@@ -323,23 +323,24 @@ def main() -> None:
 def recording(repeat: int = 5) -> None:
     """``--recording``: only recording every step to a file / none, at 1e5 and 1e6 particles, in ABBA rounds.
 
-    Each round runs none, to a file, to a file, none, back to back (fewer
-    runs between the two it compares than in the whole benchmark: no raw
-    writes, no in-memory recording filling memory in between); its ratio is
-    the two runs to a file over the two recording none, which cancels a drift
-    of the machine's speed within the round.  Printed: the median of the
-    ``repeat`` rounds' ratios (and their range), the best run to a file over
-    the best recording none, and the same median for the round's second run
-    recording none over its first (A/A, the same work twice): how far two
-    runs of one kind differ on the machine at that moment, the noise a ratio
-    stands in.  (The second follows a run that wrote a file, the first one
-    that did not: the A/A ratio also holds what a file's writing leaves to
-    the runs after it, such as the host's work for the disk after the sync.)  Each size runs a short and a 5 times longer run: the
-    difference of the two is the steps alone, so the ratio of those
-    differences (``per step``, from the rounds' medians) is rec nc/none on a
-    step (printed beside the time of a step recording none), and what is
-    left of the short run's difference (``per run``) is recording's cost
-    once per run: making the file, writing the last block, opening the result.
+    Each round runs none, to a file, to a file, none, back to back (fewer runs
+    between the two it compares than in the whole benchmark: no raw writes, no
+    in-memory recording filling memory in between); its ratio is the two runs
+    to a file over the two recording none, which cancels a drift of the
+    machine's speed within the round.  Printed: the median of the ``repeat``
+    rounds' ratios (and their range), the best run to a file over the best
+    recording none, and the same median for the round's second run recording
+    none over its first (A/A, the same work twice): how far two runs of one
+    kind differ on the machine at that moment, the noise a ratio stands
+    in.  (The second follows a run that wrote a file, the first one that did
+    not: the A/A ratio also holds what a file's writing leaves to the runs
+    after it, such as the host's work for the disk after the sync.)  Each size
+    runs a short and a 5 times longer run: the difference of the two is the
+    steps alone, so the ratio of those differences (``per step``, from the
+    rounds' medians) is rec nc/none on a step (printed beside the time of a
+    step recording none), and what is left of the short run's difference
+    (``per run``) is recording's cost once per run: making the file, writing
+    the last block, opening the result.
     """
     all_drags = drags()
     print(f"load average {os.getloadavg()[0]:.2f}")

@@ -14,16 +14,16 @@ with no copy at the end.  To a file, each state is copied (by
 :func:`flowseq.kernels.step.store_be`) into a block of the file's own bytes
 (:class:`flowseq.tracking.classic.RecordBlock`: big-endian records of a few
 MiB, a divisor of ``flush_every`` of them), and each full block goes to one
-writer thread (:class:`_Background`) that writes it with one pass while
-the stepping fills another block (a second one is made only if the first is
-still being written when the stepping needs it): a block that ends within
-the file's page cache budget goes through the page cache (as much as the
-kernel leaves dirty without writing back in the background,
-:func:`flowseq._writeback.dirty_budget`, or :data:`PAGED_BYTES` bytes when
-that is set: the kernel writes them back after the run), a later one its
-whole pages with ``O_DIRECT``.  The file is synced every ``flush_every``
-records; the run's last block goes through the page cache, the faster way
-once the stepping is over.  The writer's first error is raised in the stepping thread at the next
+writer thread (:class:`_Background`) that writes it with one pass while the
+stepping fills another block (a second one is made only if the first is still
+being written when the stepping needs it): a block that ends within the file's
+page cache budget goes through the page cache (as much as the kernel leaves
+dirty without writing back in the background,
+:func:`flowseq._writeback.dirty_budget`, or :data:`PAGED_BYTES` bytes when that
+is set: the kernel writes them back after the run), a later one its whole pages
+with ``O_DIRECT``.  The file is synced every ``flush_every`` records; the run's
+last block goes through the page cache, the faster way once the stepping is
+over.  The writer's first error is raised in the stepping thread at the next
 record (or at the end).  VTK files are written by the same thread, one per
 record.  :meth:`Recorder.settle` waits until every state handed over is
 written, so a callback sees the files as a synchronous writer would leave
