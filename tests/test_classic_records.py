@@ -495,3 +495,57 @@ def test_a_damaged_header_is_a_value_error_and_cut_records_says_so(tmp_path):
         read_layout(path)
     assert classic.cut_records(path, 0, {"flowseq_complete": 0}) is False  # no exception: "may be damaged"
     assert int.from_bytes(path.read_bytes()[4:8], "big") == 0  # the record count was cut all the same
+
+
+def test_preallocating_gives_a_file_its_blocks_and_keeps_its_size(tmp_path):
+    path = tmp_path / "f"
+    path.write_bytes(b"0123456789")
+    fd = os.open(path, os.O_RDWR)
+    try:
+        code = classic._preallocate(fd, 4096, 2**20)
+        if code in classic._NO_FALLOCATE:
+            pytest.skip(f"this file system has no fallocate ({errno.errorcode.get(code, code)})")
+        assert code == 0
+        st = os.fstat(fd)
+    finally:
+        os.close(fd)
+    assert st.st_size == 10  # the size is the data's, not the blocks'
+    assert st.st_blocks * 512 >= 4096 + 2**20  # 512-byte units (POSIX): the first page and the MiB after it
+    assert path.read_bytes() == b"0123456789"
+
+
+@pytest.mark.parametrize("code, calls", [(errno.EOPNOTSUPP, 1), (errno.ENOSPC, 3)])
+def test_records_are_written_whatever_preallocating_answers(tmp_path, monkeypatch, code, calls):
+    # a file system without fallocate is asked once; a refusal of another kind (no space for the whole
+    # block: the write may still fit, or report the error itself) is asked again at the next block
+    n = 3000
+    times, x, v = _states(n, 6)
+    asked = []
+
+    def refusing(fd, offset, length):
+        asked.append((offset, length))
+        return code
+
+    monkeypatch.setattr(classic, "_preallocate", refusing)
+    w = TrajectoryWriter(tmp_path / "t.nc", n)
+    block = w.new_block(2)
+    for j0 in (0, 2, 4):
+        _append(w, block, j0, 2, times, x, v, direct=False)
+    path = w.close()
+    _check_file(path, times, x, v)
+    assert len(asked) == calls
+    layout = read_layout(path)
+    assert asked[0] == (layout.base, 2 * layout.recsize)  # the block's own bytes
+
+
+def test_a_file_of_preallocated_blocks_ends_at_its_last_record(tmp_path):
+    n = 1000
+    times, x, v = _states(n, 5)
+    w = TrajectoryWriter(tmp_path / "t.nc", n)
+    block = w.new_block(3)
+    _append(w, block, 0, 3, times, x, v, direct=False)
+    _append(w, block, 3, 2, times, x, v, direct=False)  # a block of 3 records' room holding 2
+    path = w.close()
+    layout = read_layout(path)
+    assert path.stat().st_size == layout.base + 5 * (8 + 48 * n)
+    _check_file(path, times, x, v)

@@ -31,7 +31,10 @@ virtual machine, costly there).  The partial pages at a block's two ends
 are written through the page cache (they hold bytes of the neighbouring
 blocks), and so are the pages netCDF-C reads whenever it opens the file
 (:data:`OPEN_READ`, :func:`_direct_ranges`); a file system that refuses
-``O_DIRECT`` gets every byte that way.
+``O_DIRECT`` gets every byte that way.  Before a block is written its disk
+blocks are allocated in one call (``fallocate``, the file's size kept:
+:func:`_preallocate`), which makes a write through the page cache a third
+cheaper on ext4.
 
 netCDF-C has the file closed while this module writes into it, and reads it
 back (the tests compare every value with the in-memory recording).
@@ -40,11 +43,12 @@ back (the tests compare every value with the in-memory recording).
 from __future__ import annotations
 
 import errno
+import functools
 import mmap
 import os
 import struct
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,9 +79,19 @@ NUMRECS_OFFSET = 4
 #: is a multiple of every disk's logical block
 ALIGN = mmap.PAGESIZE
 #: the largest piece of one write through the page cache [bytes].  Linux (6.x, ext4 and others)
-#: backs a large write with large page-cache folios; on the development VM a new large folio
-#: costs 2-4 ms per MB, against 0.2 ms per MB in pieces of 1 MB and less
-PIECE_BYTES = 256 * 2**10
+#: backs a large write with large page-cache folios, new memory costly on a VM: on the development
+#: VM, into blocks allocated first (:func:`_preallocate`), pieces of 1 MiB took 0.18-0.20 ms of CPU
+#: per MB, of 256 KiB 0.22, of 4 MiB 0.16 for a record of 4.8 MB but 0.60 for one of 48 MB
+#: (``benchmarks/bench_record_writes.py``)
+PIECE_BYTES = 2**20
+#: ``fallocate(2)``'s flag: allocate the blocks, keep the file's size
+_FALLOC_FL_KEEP_SIZE = 1
+#: the errors of ``fallocate`` that say the file system (or the C library) has none: not asked again
+_NO_FALLOCATE = frozenset(
+    getattr(errno, name)
+    for name in ("EOPNOTSUPP", "ENOTSUP", "ENOSYS", "EINVAL", "ENODEV", "ESPIPE")
+    if hasattr(errno, name)
+)
 #: the bytes at the start of a classic file that netCDF-C reads whenever it opens it (one read of its
 #: default buffer, 4 MiB, in netCDF-C 4.10.1, seen with strace; another version may read another
 #: amount, which costs speed only): written through the page cache (:func:`_direct_ranges`), where
@@ -254,6 +268,41 @@ def _write_all(fd: int, data: memoryview, offset: int, piece: int = PIECE_BYTES)
         data, offset = data[done:], offset + done
 
 
+@functools.cache
+def _fallocate() -> Callable[[int, int, int, int], int] | None:
+    """The C library's ``fallocate`` (Linux), or None where there is none."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = getattr(libc, "fallocate64", None) or libc.fallocate
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+def _preallocate(fd: int, offset: int, length: int) -> int:
+    """Have the file system allocate the blocks of bytes ``offset .. offset + length`` (the size kept); 0, or the errno.
+
+    Writes then land in blocks that are there: on ext4 (whose delayed
+    allocation otherwise reserves and tracks every new block as it is written)
+    a record of 10⁵ particles (4.8 MB) took 0.84 ms of CPU to write through the
+    page cache this way, fallocate included, against 1.17 ms (in pieces of
+    1 MiB; ``benchmarks/bench_record_writes.py``).  Only a hint:
+    an error (no space, a file-size limit) is the write's to report.
+    """
+    fn = _fallocate()
+    if fn is None:
+        return errno.ENOSYS
+    import ctypes
+
+    return 0 if fn(fd, _FALLOC_FL_KEEP_SIZE, offset, length) == 0 else ctypes.get_errno()
+
+
 def set_numrecs(fd: int, numrecs: int) -> None:
     """Rewrite the record count of the open classic file ``fd`` (the file does not grow)."""
     _write_all(fd, memoryview(int(numrecs).to_bytes(4, "big")), NUMRECS_OFFSET)
@@ -424,6 +473,7 @@ class RecordFile:
             except OSError:  # the file system does not take O_DIRECT (some do not): the page cache
                 pass
         self._scratch: RecordBlock | None = None  # for write_columns
+        self._allocate = True  # blocks allocated before they are written (False: the file system has no fallocate)
 
     def new_block(self, capacity: int) -> RecordBlock:
         """An empty block for ``capacity`` records of this file."""
@@ -441,9 +491,13 @@ class RecordFile:
         shares the CPU (a run's last block), or when the disk's writes would
         take CPU time of their own, as on a VM (as much of a run's file as
         the kernel leaves dirty without writing back during the run:
-        :func:`flowseq._writeback.dirty_budget`).
+        :func:`flowseq._writeback.dirty_budget`).  Either way the file system
+        allocates the block's disk blocks first, in one call
+        (:func:`_preallocate`; the file's size is left to the writes).
         """
         start, end = block.offset, block.end
+        if self._allocate and end > start and _preallocate(self.fd, start, end - start) in _NO_FALLOCATE:
+            self._allocate = False
         origin = start - block.lead  # the file's byte at the buffer's byte 0
         data = memoryview(block.bytes)
         pos = start  # written up to here
