@@ -101,8 +101,19 @@ def _cases():
     yield "mrf", rot, (xm, rot.fluid_velocity(xm, 0.0), rad, 2500.0), dict(t_end=0.2, dt=0.005, output_every=4)
 
 
-@pytest.mark.parametrize("name, drag, particles, kw", list(_cases()), ids=[c[0] for c in _cases()])
-def test_fused_step_equals_the_unfused_path(name, drag, particles, kw):
+#: the names of :func:`_cases`: the cases are built when a test runs, not at collection (the periodic
+#: case opens the bundled sample, whose frames a prefetch thread then reads with netCDF-C while other
+#: tests call it unlocked: a bus error in netCDF-C once, in the first test after collection)
+CASES = ("steady", "stop", "float32-bin", "buoyancy", "periodic", "mrf")
+
+
+def test_every_case_is_named():
+    assert tuple(case[0] for case in _cases()) == CASES
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_fused_step_equals_the_unfused_path(name):
+    drag, particles, kw = next(case[1:] for case in _cases() if case[0] == name)
     assert FusedModel.usable(drag) and not FusedModel.usable(Proxy(drag))
     _close(track(drag, *particles, **kw), track(Proxy(drag), *particles, **kw))
 
