@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import errno
 import os
+import sys
 
 import netCDF4
 import numpy as np
 import pytest
 
+from flowseq.errors import WriteError
 from flowseq.kernels import step as _ks
 from flowseq.kernels._jit import run
 from flowseq.tracking import classic
@@ -497,21 +499,44 @@ def test_a_damaged_header_is_a_value_error_and_cut_records_says_so(tmp_path):
     assert int.from_bytes(path.read_bytes()[4:8], "big") == 0  # the record count was cut all the same
 
 
+def _blocks_or_skip(fd: int, offset: int, length: int) -> None:
+    """``_preallocate`` on Linux, where the C library has fallocate; skip where the file system has none."""
+    if sys.platform.startswith("linux"):
+        assert classic._fallocate() is not None  # glibc and musl both have it: a broken binding fails here
+    code = classic._preallocate(fd, offset, length)
+    if code in (errno.EOPNOTSUPP, getattr(errno, "ENOTSUP", errno.EOPNOTSUPP)) or not sys.platform.startswith("linux"):
+        pytest.skip(f"no fallocate here ({errno.errorcode.get(code, code)})")
+    assert code == 0
+
+
 def test_preallocating_gives_a_file_its_blocks_and_keeps_its_size(tmp_path):
     path = tmp_path / "f"
     path.write_bytes(b"0123456789")
     fd = os.open(path, os.O_RDWR)
     try:
-        code = classic._preallocate(fd, 4096, 2**20)
-        if code in classic._NO_FALLOCATE:
-            pytest.skip(f"this file system has no fallocate ({errno.errorcode.get(code, code)})")
-        assert code == 0
+        before = os.fstat(fd).st_blocks
+        _blocks_or_skip(fd, 4096, 2**20)
         st = os.fstat(fd)
     finally:
         os.close(fd)
     assert st.st_size == 10  # the size is the data's, not the blocks'
-    assert st.st_blocks * 512 >= 4096 + 2**20  # 512-byte units (POSIX): the first page and the MiB after it
+    assert (st.st_blocks - before) * 512 >= 2**20  # 512-byte units (POSIX): the MiB asked for, at least
     assert path.read_bytes() == b"0123456789"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fallocate is Linux's")
+def test_preallocating_reports_the_kernels_errors(tmp_path):
+    # errors the kernel gives whatever the file system: the errno must come back, not 0
+    r, w = os.pipe()
+    try:
+        assert classic._preallocate(w, 0, 4096) == errno.ESPIPE  # a pipe: one of _NO_FALLOCATE
+    finally:
+        os.close(r)
+        os.close(w)
+    fd = os.open(tmp_path / "f", os.O_RDWR | os.O_CREAT)
+    os.close(fd)
+    assert classic._preallocate(fd, 0, 4096) == errno.EBADF
+    assert errno.ESPIPE in classic._NO_FALLOCATE and errno.ENOSPC not in classic._NO_FALLOCATE
 
 
 @pytest.mark.parametrize("code, calls", [(errno.EOPNOTSUPP, 1), (errno.ENOSPC, 3)])
@@ -538,14 +563,40 @@ def test_records_are_written_whatever_preallocating_answers(tmp_path, monkeypatc
     assert asked[0] == (layout.base, 2 * layout.recsize)  # the block's own bytes
 
 
-def test_a_file_of_preallocated_blocks_ends_at_its_last_record(tmp_path):
-    n = 1000
-    times, x, v = _states(n, 5)
-    w = TrajectoryWriter(tmp_path / "t.nc", n)
-    block = w.new_block(3)
-    _append(w, block, 0, 3, times, x, v, direct=False)
-    _append(w, block, 3, 2, times, x, v, direct=False)  # a block of 3 records' room holding 2
-    path = w.close()
-    layout = read_layout(path)
-    assert path.stat().st_size == layout.base + 5 * (8 + 48 * n)
-    _check_file(path, times, x, v)
+def test_a_block_that_fails_to_be_written_leaves_no_size_and_no_blocks_behind(tmp_path, monkeypatch):
+    # the block's blocks are allocated, then its write fails (as a full disk would fail it): the file keeps
+    # the size of the records before (fallocate kept it), and the blocks past it are given back
+    n = 20_000  # 960 008-byte records
+    times, x, v = _states(n, 3)
+    w = TrajectoryWriter(tmp_path / "t.nc", n, flush_every=1)
+    block = w.new_block(2)
+    _append(w, block, 0, 1, times, x, v, direct=False)
+    size = w.part.stat().st_size
+    layout = read_layout(w.part)
+    assert size == layout.base + layout.recsize
+    before = w.part.stat().st_blocks  # 512-byte units (POSIX)
+    allocated = []
+    real = classic._preallocate
+
+    def noting(fd, offset, length):
+        code = real(fd, offset, length)
+        allocated.append((code, os.fstat(fd).st_blocks))
+        return code
+
+    real_pwrite = os.pwrite
+
+    def failing(fd, data, offset):  # the records' bytes fail; the header (the failure path's) does not
+        if offset >= size:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_pwrite(fd, data, offset)
+
+    monkeypatch.setattr(classic, "_preallocate", noting)
+    monkeypatch.setattr(os, "pwrite", failing)
+    with pytest.raises(WriteError, match=r"no space left on the device.*the 1 complete observation"):
+        _append(w, block, 1, 2, times, x, v, direct=False)
+    st = w.part.stat()
+    assert st.st_size == size  # not the end of the failed block, as a size-changing fallocate would leave
+    ((code, held),) = allocated
+    if code == 0:  # where the file system allocates: it held the block's two records, and gave them back
+        assert (held - before) * 512 >= 2 * layout.recsize - 2 * ALIGN
+        assert (st.st_blocks - before) * 512 <= 2 * ALIGN

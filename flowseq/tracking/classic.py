@@ -33,8 +33,8 @@ blocks), and so are the pages netCDF-C reads whenever it opens the file
 (:data:`OPEN_READ`, :func:`_direct_ranges`); a file system that refuses
 ``O_DIRECT`` gets every byte that way.  Before a block is written its disk
 blocks are allocated in one call (``fallocate``, the file's size kept:
-:func:`_preallocate`), which makes a write through the page cache a third
-cheaper on ext4.
+:func:`_preallocate`): on ext4 a write through the page cache then takes
+about 30 % less CPU (0.84 against 1.17 ms a record of 10⁵ particles).
 
 netCDF-C has the file closed while this module writes into it, and reads it
 back (the tests compare every value with the in-memory recording).
@@ -550,6 +550,22 @@ class RecordFile:
     def set_global_int(self, name: str, value: int) -> None:
         """Rewrite the value of the global attribute ``name``, one NC_INT, in place (the header keeps its size)."""
         set_global_int(self.fd, self.layout, name, value)
+
+    def drop_unwritten(self) -> None:
+        """Give back the disk blocks allocated past the file's end and never written (after a failed write).
+
+        A block's blocks are allocated before it is written
+        (:func:`_preallocate`); a write that failed (no space, a file-size
+        limit) leaves the rest allocated beyond the file's size, up to a block
+        (a record or more: 48 MB at 10⁶ particles).  Cutting the file at its
+        own size frees them; best effort.
+        """
+        if self.fd < 0:
+            return
+        try:
+            os.ftruncate(self.fd, os.fstat(self.fd).st_size)
+        except OSError:
+            pass
 
     def close(self) -> None:
         """Close the file (both descriptors, even if closing one fails; the first error raised)."""

@@ -409,6 +409,7 @@ class TrajectoryWriter:
         self._buffer.clear()
         self._buffered = 0
         if self._records is not None:
+            self._records.drop_unwritten()  # the failed block's disk blocks, allocated before it was written
             try:
                 self._records.close()
             except OSError:  # the first error is the one to report
