@@ -946,3 +946,85 @@ def test_a_background_read_takes_xarrays_locks_in_xarrays_order(monkeypatch, swa
         assert netcdfc._lock.locked() and hdf5._lock.locked()
     assert taken == xarray_order
     assert not netcdfc._lock.locked() and not hdf5._lock.locked()
+
+
+def _trajectory_file(path):
+    from flowseq.tracking.outputs import TrajectoryWriter
+
+    with TrajectoryWriter(path, 3) as w:
+        w.append(0.0, np.zeros((3, 3)), np.ones((3, 3)))
+    return path
+
+
+def test_a_frame_read_waits_for_a_trajectory_file_being_opened(tmp_path, monkeypatch):
+    # xr.open_dataset reads the variables' attributes after its open, holding none of xarray's locks:
+    # open_trajectories holds flowseq's lock throughout, which a background frame read takes first
+    import time
+
+    from xarray.backends import netCDF4_ as xnc
+
+    from flowseq.sequence import stores
+    from flowseq.tracking.outputs import open_trajectories
+
+    path = _trajectory_file(tmp_path / "t.nc")
+    real = xnc.NetCDF4DataStore.open_store_variable
+    reading_attributes, order = threading.Event(), []
+
+    def slow(self, name, var):
+        if not reading_attributes.is_set():
+            reading_attributes.set()
+            time.sleep(0.3)  # the frame read below starts meanwhile
+        return real(self, name, var)
+
+    monkeypatch.setattr(xnc.NetCDF4DataStore, "open_store_variable", slow)
+
+    def opening():
+        open_trajectories(path).close()
+        order.append("opened")
+
+    def frame_read():
+        with stores._binary_io():
+            order.append("frame read")
+
+    opener = threading.Thread(target=opening)
+    opener.start()
+    assert reading_attributes.wait(10)
+    reader = threading.Thread(target=frame_read)
+    reader.start()
+    opener.join(10)
+    reader.join(10)
+    assert order == ["opened", "frame read"]
+
+
+def test_frame_reads_and_trajectory_files_opened_at_once_do_not_deadlock(tmp_path):
+    # every thread takes flowseq's lock before xarray's (a frame read, open_trajectories) or xarray's
+    # alone (reading an opened dataset's data): no two threads wait for each other's
+    from flowseq.tracking.outputs import open_trajectories
+
+    path = _trajectory_file(tmp_path / "t.nc")
+    seq_path = tmp_path / "seq.nc"
+    flowseq.write_field(memory_sequence(TIMES).dataset.load(), seq_path)
+    errors = []
+
+    def run(fn):
+        try:
+            for _ in range(30):
+                fn()
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    def frames():
+        with open_sequence(seq_path, cache_frames=2, prefetch=False) as seq:
+            for i in range(len(seq)):
+                seq.frame(i)
+
+    opened = xr.open_dataset(path, decode_times=False)  # before the threads: xarray's open is not safe beside them
+    jobs = [frames, lambda: open_trajectories(path).close(), lambda: opened["x"].load()]  # the last: xarray's locks
+    threads = [threading.Thread(target=run, args=(job,), daemon=True) for job in jobs]  # (daemons: a deadlock
+    for t in threads:  # fails the test, not the whole run)
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not any(t.is_alive() for t in threads), "deadlocked"
+    opened.close()
+    assert errors == []

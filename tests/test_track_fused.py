@@ -70,52 +70,53 @@ def _close(a, b):
 INNER = Block(0.1, 0.9, 0.1, 0.9, 0.1, 0.9)
 
 
-def _cases():
+def _case(name: str):
+    """``(drag, particles, track keywords)`` of case ``name``, built when a test asks for it.
+
+    Not at collection: the periodic case opens the bundled sample, whose
+    frames a prefetch thread then reads with netCDF-C while other tests call
+    it unlocked (a bus error in netCDF-C once, in the first test after
+    collection); only that case opens it, and its test closes it.
+    """
     sn = flowseq.SchillerNaumann(NU, RHO_F)
     x0, rad = _particles()
     x0[:5] = 0.05  # outside the region from the start
-    steady = DragForce(_vortex(), sn, region=INNER)
-    v0 = steady.fluid_velocity(x0)
     kw = dict(t_end=0.4, dt=0.01)
-    yield "steady", steady, (x0, v0, rad, 2500.0), kw
-    yield "stop", steady, (x0, None, rad, 2500.0), dict(kw, on_exit="stop", output_every=3)
-    law = flowseq.HaiderLevenspiel(NU, RHO_F, sphericity=0.7)
-    f32 = DragForce(_vortex(np.float32), law, region=INNER, interpolate_run=False, attenuate=0.5)
-    yield "float32-bin", f32, (x0, None, rad, 2500.0), kw
-    rho = DragForce(_vortex(rho=True), flowseq.Dallavalle(NU, 0.0), region=INNER, use_density_field=True)
-    yield "buoyancy", rho, (x0, None, rad, 1200.0), dict(kw, buoyancy=True)
-    transient = sample_drag()
-    xs, _, rs = seed_particles(Block(0.02, 0.30, 0.01, 0.15, 0.01, 0.11), 300, (40e-6, 160e-6), seed=1)
-    yield (
-        "periodic",
-        transient,
-        (xs, transient.fluid_velocity(xs, 1.9), rs, 2500.0),
-        dict(t_start=1.9, t_end=2.3, dt=0.013),
-    )
+    if name in ("steady", "stop"):
+        steady = DragForce(_vortex(), sn, region=INNER)
+        if name == "steady":
+            return steady, (x0, steady.fluid_velocity(x0), rad, 2500.0), kw
+        return steady, (x0, None, rad, 2500.0), dict(kw, on_exit="stop", output_every=3)
+    if name == "float32-bin":
+        law = flowseq.HaiderLevenspiel(NU, RHO_F, sphericity=0.7)
+        f32 = DragForce(_vortex(np.float32), law, region=INNER, interpolate_run=False, attenuate=0.5)
+        return f32, (x0, None, rad, 2500.0), kw
+    if name == "buoyancy":
+        rho = DragForce(_vortex(rho=True), flowseq.Dallavalle(NU, 0.0), region=INNER, use_density_field=True)
+        return rho, (x0, None, rad, 1200.0), dict(kw, buoyancy=True)
+    if name == "periodic":
+        transient = sample_drag()
+        xs, _, rs = seed_particles(Block(0.02, 0.30, 0.01, 0.15, 0.01, 0.11), 300, (40e-6, 160e-6), seed=1)
+        return transient, (xs, transient.fluid_velocity(xs, 1.9), rs, 2500.0), dict(t_start=1.9, t_end=2.3, dt=0.013)
+    assert name == "mrf", name
     grid = Grid.from_region(Block(-1, 1, -1, 1, -1, 1), 0.25)
     x, y, _ = np.meshgrid(*grid.centers(), indexing="ij")
     mrf = flowseq.MRF(flowseq.Cylinder("z", 0.0, 0.0, 0.8, -0.5, 0.5), 2.0, velocity="relative")
     field = make_field(grid, {"U_fluid": np.stack([0.1 * y, -0.1 * x, 0 * x], -1)})
     rot = DragForce(field, sn, region=Block(-0.9, 0.9, -0.9, 0.9, -0.9, 0.9), mrf=mrf)
     xm = x0 * 1.7 - 0.85
-    yield "mrf", rot, (xm, rot.fluid_velocity(xm, 0.0), rad, 2500.0), dict(t_end=0.2, dt=0.005, output_every=4)
+    return rot, (xm, rot.fluid_velocity(xm, 0.0), rad, 2500.0), dict(t_end=0.2, dt=0.005, output_every=4)
 
 
-#: the names of :func:`_cases`: the cases are built when a test runs, not at collection (the periodic
-#: case opens the bundled sample, whose frames a prefetch thread then reads with netCDF-C while other
-#: tests call it unlocked: a bus error in netCDF-C once, in the first test after collection)
-CASES = ("steady", "stop", "float32-bin", "buoyancy", "periodic", "mrf")
-
-
-def test_every_case_is_named():
-    assert tuple(case[0] for case in _cases()) == CASES
-
-
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ["steady", "stop", "float32-bin", "buoyancy", "periodic", "mrf"])
 def test_fused_step_equals_the_unfused_path(name):
-    drag, particles, kw = next(case[1:] for case in _cases() if case[0] == name)
-    assert FusedModel.usable(drag) and not FusedModel.usable(Proxy(drag))
-    _close(track(drag, *particles, **kw), track(Proxy(drag), *particles, **kw))
+    drag, particles, kw = _case(name)
+    try:
+        assert FusedModel.usable(drag) and not FusedModel.usable(Proxy(drag))
+        _close(track(drag, *particles, **kw), track(Proxy(drag), *particles, **kw))
+    finally:
+        if hasattr(drag.source, "close"):  # the sample's sequence: its prefetch thread stopped
+            drag.source.close()
 
 
 @pytest.mark.parametrize(
