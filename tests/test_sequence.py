@@ -1028,3 +1028,34 @@ def test_frame_reads_and_trajectory_files_opened_at_once_do_not_deadlock(tmp_pat
     assert not any(t.is_alive() for t in threads), "deadlocked"
     opened.close()
     assert errors == []
+
+
+@pytest.mark.parametrize("chunks", [None, {"time": 1}])
+def test_a_lazily_opened_dataset_is_read_under_flowseqs_lock_unless_dask_reads_it(tmp_path, monkeypatch, chunks):
+    # a frame of sequence_from_dataset over a file xarray opened lazily is read in the loading thread (a
+    # prefetch thread, often) holding flowseq's lock, which flowseq's own netCDF-C calls hold (a trajectory
+    # file being made, say): the two never run at once.  dask reads in its own threads, under xarray's
+    # locks: holding flowseq's there would deadlock flowseq's engine, whose dask reads take it
+    if chunks:
+        pytest.importorskip("dask")
+    from xarray.backends import netCDF4_ as xnc
+
+    from flowseq.io.netcdf_ import NETCDF_LOCK
+
+    path = tmp_path / "seq.nc"
+    flowseq.write_field(memory_sequence(TIMES).dataset.load(), path)
+    held = []
+    real = xnc.NetCDF4ArrayWrapper._getitem
+
+    def noting(self, key):
+        held.append(NETCDF_LOCK._is_owned())
+        return real(self, key)
+
+    monkeypatch.setattr(xnc.NetCDF4ArrayWrapper, "_getitem", noting)
+    with xr.open_dataset(path, chunks=chunks) as ds:
+        seq = sequence_from_dataset(ds, prefetch=False)
+        held.clear()
+        seq.frame(2)
+        seq.close()
+    assert held  # the file was read
+    assert all(held) if chunks is None else not any(held)
