@@ -948,6 +948,12 @@ def test_a_background_read_takes_xarrays_locks_in_xarrays_order(monkeypatch, swa
     assert not netcdfc._lock.locked() and not hdf5._lock.locked()
 
 
+def _fresh(path):
+    """``path``, free for a new trajectory file (the one made before removed)."""
+    path.unlink(missing_ok=True)
+    return path
+
+
 def _trajectory_file(path):
     from flowseq.tracking.outputs import TrajectoryWriter
 
@@ -997,8 +1003,8 @@ def test_a_frame_read_waits_for_a_trajectory_file_being_opened(tmp_path, monkeyp
 
 
 def test_frame_reads_and_trajectory_files_opened_at_once_do_not_deadlock(tmp_path):
-    # every thread takes flowseq's lock before xarray's (a frame read, open_trajectories) or xarray's
-    # alone (reading an opened dataset's data): no two threads wait for each other's
+    # every thread takes flowseq's lock before xarray's (a frame read, open_trajectories, a trajectory file
+    # made) or xarray's alone (reading an opened dataset's data): no two threads wait for each other's
     from flowseq.tracking.outputs import open_trajectories
 
     path = _trajectory_file(tmp_path / "t.nc")
@@ -1019,7 +1025,13 @@ def test_frame_reads_and_trajectory_files_opened_at_once_do_not_deadlock(tmp_pat
                 seq.frame(i)
 
     opened = xr.open_dataset(path, decode_times=False)  # before the threads: xarray's open is not safe beside them
-    jobs = [frames, lambda: open_trajectories(path).close(), lambda: opened["x"].load()]  # the last: xarray's locks
+    made = tmp_path / "made.nc"
+    jobs = [
+        frames,
+        lambda: open_trajectories(path).close(),
+        lambda: opened["x"].load(),  # xarray's locks alone
+        lambda: _trajectory_file(_fresh(made)),  # flowseq's own netCDF-C calls
+    ]
     threads = [threading.Thread(target=run, args=(job,), daemon=True) for job in jobs]  # (daemons: a deadlock
     for t in threads:  # fails the test, not the whole run)
         t.start()
@@ -1059,3 +1071,68 @@ def test_a_lazily_opened_dataset_is_read_under_flowseqs_lock_unless_dask_reads_i
         seq.close()
     assert held  # the file was read
     assert all(held) if chunks is None else not any(held)
+
+
+def _xarray_lock_free_elsewhere() -> bool:
+    """Whether another thread can take xarray's netCDF-C lock right now (it lets it go at once)."""
+    from xarray.backends.locks import NETCDFC_LOCK
+
+    free = []
+
+    def probe():
+        got = NETCDFC_LOCK.acquire(blocking=False)
+        if got:
+            NETCDFC_LOCK.release()
+        free.append(got)
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join(10)
+    return free[0]
+
+
+def test_flowseqs_netcdf_lock_holds_xarrays_while_held_and_alone_does_not():
+    from flowseq.io.netcdf_ import NETCDF_LOCK
+
+    assert _xarray_lock_free_elsewhere()
+    with NETCDF_LOCK:
+        assert NETCDF_LOCK._is_owned() and not _xarray_lock_free_elsewhere()  # xarray's reads wait for it
+        with NETCDF_LOCK:  # re-entrant
+            assert not _xarray_lock_free_elsewhere()
+        assert not _xarray_lock_free_elsewhere()  # until the last hold goes
+        with pytest.raises(RuntimeError, match=r"held by this thread with xarray's locks.*wait for them forever"):
+            with NETCDF_LOCK.alone():
+                pass
+    assert not NETCDF_LOCK._is_owned() and _xarray_lock_free_elsewhere()
+    with NETCDF_LOCK.alone():  # around xr.open_dataset, which takes xarray's itself
+        assert NETCDF_LOCK._is_owned() and _xarray_lock_free_elsewhere()
+        with NETCDF_LOCK:  # a nested hold does not take them either (xarray may hold them in this thread)
+            assert _xarray_lock_free_elsewhere()
+    assert not NETCDF_LOCK._is_owned()
+
+
+def test_a_non_blocking_take_of_flowseqs_lock_fails_whole_while_xarray_holds_its_own():
+    # (how a finalizer closes a forgotten file: never blocking, and never half-held)
+    from xarray.backends.locks import NETCDFC_LOCK
+
+    from flowseq.io.netcdf_ import NETCDF_LOCK
+
+    taken, release = threading.Event(), threading.Event()
+
+    def xarray_reading():
+        with NETCDFC_LOCK:
+            taken.set()
+            release.wait(10)
+
+    t = threading.Thread(target=xarray_reading)
+    t.start()
+    try:
+        assert taken.wait(10)
+        assert NETCDF_LOCK.acquire(blocking=False) is False
+        assert not NETCDF_LOCK._is_owned()
+    finally:
+        release.set()
+        t.join(10)
+    assert NETCDF_LOCK.acquire(blocking=False) is True
+    NETCDF_LOCK.release()
+    assert _xarray_lock_free_elsewhere()

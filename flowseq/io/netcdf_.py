@@ -17,6 +17,7 @@ the module-wide :data:`NETCDF_LOCK`.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from pathlib import Path
@@ -40,8 +41,89 @@ if TYPE_CHECKING:
 
 __all__ = ["read_netcdf", "write_netcdf", "open_frames", "NetCDFFrameSource", "FrameWriter", "NETCDF_LOCK"]
 
-#: held around every netCDF-C call made by flowseq (the library is not thread-safe)
-NETCDF_LOCK = threading.RLock()
+
+def _xarray_locks():
+    """xarray's netCDF-C and HDF5 locks, combined as its netCDF4 backend combines them (its order)."""
+    try:
+        from xarray.backends.locks import HDF5_LOCK, NETCDFC_LOCK, combine_locks
+    except ImportError:  # pragma: no cover - an xarray without them
+        return contextlib.nullcontext()
+    return combine_locks([NETCDFC_LOCK, HDF5_LOCK])
+
+
+class LibraryLock:
+    """The lock around flowseq's netCDF-C calls: re-entrant, and xarray's locks with it.
+
+    netCDF-C is not thread-safe.  The thread that takes this lock first also
+    takes xarray's netCDF-C and HDF5 locks (as xarray's netCDF4 backend
+    combines them: xarray 2026 takes a combination in the order of the
+    locks' identities, which differs from process to process), and lets them
+    go with its last hold.  So a call of flowseq's never runs beside one that
+    xarray makes under its locks, in any thread (the data of a lazily opened
+    dataset, dask's reads), and every thread takes the locks in one order:
+    this one first.  :meth:`alone` holds flowseq's part only, around code
+    that goes through xarray's netCDF4 backend, which takes xarray's
+    (non-reentrant) locks itself.
+    """
+
+    def __init__(self) -> None:
+        self._own = threading.RLock()
+        self._local = threading.local()  # per thread: holds (depth), holds alone, xarray's locks taken
+
+    def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
+        if not self._own.acquire(blocking, timeout):
+            return False
+        local = self._local
+        depth = getattr(local, "depth", 0)
+        if depth == 0 and not getattr(local, "alone", 0):
+            xarray = _xarray_locks()
+            if not (xarray.acquire(blocking=blocking) if hasattr(xarray, "acquire") else True):
+                self._own.release()  # (non-blocking, xarray's taken elsewhere: none of them held)
+                return False
+            local.xarray = xarray
+        local.depth = depth + 1
+        return True
+
+    def release(self) -> None:
+        local = self._local
+        local.depth -= 1
+        xarray = getattr(local, "xarray", None)
+        if local.depth == 0 and xarray is not None:
+            local.xarray = None
+            if hasattr(xarray, "release"):
+                xarray.release()
+        self._own.release()
+
+    def __enter__(self) -> LibraryLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def _is_owned(self) -> bool:
+        """Whether this thread holds the lock (whole or :meth:`alone`)."""
+        return self._own._is_owned()
+
+    @contextlib.contextmanager
+    def alone(self):
+        """Hold flowseq's part only: around ``xr.open_dataset`` and other calls that take xarray's locks."""
+        if getattr(self._local, "depth", 0):
+            raise RuntimeError(
+                "flowseq's netCDF-C lock is held by this thread with xarray's locks: a call through xarray's "
+                "netCDF4 backend here would wait for them forever"
+            )
+        self._own.acquire()
+        self._local.alone = getattr(self._local, "alone", 0) + 1
+        try:
+            yield
+        finally:
+            self._local.alone -= 1
+            self._own.release()
+
+
+#: held around every netCDF-C call made by flowseq (the library is not thread-safe): see LibraryLock
+NETCDF_LOCK = LibraryLock()
 
 #: variable attributes that describe the encoding, not the field
 _ENCODING_ATTRS = {"_FillValue", "missing_value", "scale_factor", "add_offset", "coordinates", "_Unsigned", "_Encoding"}

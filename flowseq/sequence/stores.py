@@ -87,33 +87,18 @@ class Store:
 
 @contextlib.contextmanager
 def _binary_io():
-    """Hold flowseq's netCDF-C lock, then xarray's netCDF-C and HDF5 locks, around a NetCDF/HDF5 read.
+    """Hold flowseq's netCDF-C lock around a NetCDF/HDF5 read: with it, xarray's netCDF-C and HDF5 locks.
 
-    The netCDF-C library is not thread-safe.  flowseq's readers and writers
-    serialise their own calls (``flowseq.io.netcdf_.NETCDF_LOCK``), and a
-    frame prefetched in the background must not run either while the
-    caller's thread uses xarray's netCDF4 backend, which takes xarray's
-    locks around opening a file and reading array data, but reads a file's
-    attributes and variable settings after ``xr.open_dataset``'s open,
-    holding none.  So a frame read holds all of them: flowseq's own first,
-    the order in which every flowseq thread takes them
-    (:func:`flowseq.tracking.outputs.open_trajectories` holds it around
-    ``xr.open_dataset``, inside which xarray takes its own), then xarray's
-    as xarray combines them (``combine_locks``), so in xarray's order:
-    xarray 2026 acquires a combination in the order of the locks'
-    identities, which differs from process to process, and taking them one
+    A frame prefetched in the background must not run while another thread
+    calls netCDF-C: flowseq's readers and writers, or xarray's netCDF4
+    backend reading data under its locks (:class:`flowseq.io.netcdf_.LibraryLock`
+    takes those as xarray combines them, in xarray's order: taking them one
     after the other in a fixed order deadlocked against ``xr.open_dataset``
-    in the processes where that order was the other one.
+    in the processes where xarray's order was the other one).
     """
     from ..io.netcdf_ import NETCDF_LOCK
 
-    try:
-        from xarray.backends.locks import HDF5_LOCK, NETCDFC_LOCK, combine_locks
-    except ImportError:  # pragma: no cover - an xarray without them
-        with NETCDF_LOCK:
-            yield
-        return
-    with NETCDF_LOCK, combine_locks([NETCDFC_LOCK, HDF5_LOCK]):
+    with NETCDF_LOCK:
         yield
 
 
@@ -182,7 +167,7 @@ class MemoryStore(Store):
 
         # a lazily opened file is read here, in this thread (a prefetch thread, often), through
         # xarray, which takes its locks inside: flowseq's first, as every flowseq thread takes them
-        with NETCDF_LOCK:
+        with NETCDF_LOCK.alone():
             return _contiguous({n: self._ds[n].isel(time=i).values for n in self.variables})
 
 

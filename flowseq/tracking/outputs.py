@@ -628,9 +628,9 @@ def open_trajectories(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     ``chunks`` is given).
     """
     kwargs.setdefault("decode_times", False)
-    # xarray reads the file's attributes after its open without its lock: a prefetch thread reading
-    # frames holds this one too (flowseq.sequence.stores._binary_io), which keeps it out meanwhile
-    with NETCDF_LOCK:
+    # xarray reads the file's attributes after its open without its locks: flowseq's (which a prefetch
+    # thread holds while it reads a frame) keeps flowseq's other calls out meanwhile
+    with NETCDF_LOCK.alone():
         ds = xr.open_dataset(path, engine="netcdf4", **kwargs)
     cache = kwargs.get("cache")  # as xarray does: a variable read once is kept in memory (unless dask reads it)
     cache = kwargs.get("chunks") is None if cache is None else cache
