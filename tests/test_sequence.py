@@ -1042,35 +1042,38 @@ def test_frame_reads_and_trajectory_files_opened_at_once_do_not_deadlock(tmp_pat
     assert errors == []
 
 
-@pytest.mark.parametrize("chunks", [None, {"time": 1}])
-def test_a_lazily_opened_dataset_is_read_under_flowseqs_lock_unless_dask_reads_it(tmp_path, monkeypatch, chunks):
-    # a frame of sequence_from_dataset over a file xarray opened lazily is read in the loading thread (a
-    # prefetch thread, often) holding flowseq's lock, which flowseq's own netCDF-C calls hold (a trajectory
-    # file being made, say): the two never run at once.  dask reads in its own threads, under xarray's
-    # locks: holding flowseq's there would deadlock flowseq's engine, whose dask reads take it
-    if chunks:
-        pytest.importorskip("dask")
+def test_flowseqs_netcdf_calls_wait_for_xarrays_read_of_a_lazily_opened_frame(tmp_path, monkeypatch):
+    # a frame of sequence_from_dataset over a file xarray opened lazily is read under xarray's locks (in a
+    # prefetch thread, often), which flowseq's own netCDF-C calls take too: the two never run at once
+    import time
+
     from xarray.backends import netCDF4_ as xnc
 
     from flowseq.io.netcdf_ import NETCDF_LOCK
 
     path = tmp_path / "seq.nc"
     flowseq.write_field(memory_sequence(TIMES).dataset.load(), path)
-    held = []
-    real = xnc.NetCDF4ArrayWrapper._getitem
+    real = xnc.NetCDF4ArrayWrapper.get_array  # called with xarray's lock held
+    reading, order = threading.Event(), []
 
-    def noting(self, key):
-        held.append(NETCDF_LOCK._is_owned())
-        return real(self, key)
+    def slow(self, needs_lock=True):
+        if not reading.is_set() and threading.current_thread().name == "loader":
+            reading.set()
+            time.sleep(0.3)  # flowseq's call below starts meanwhile
+            order.append("frame read")
+        return real(self, needs_lock)
 
-    monkeypatch.setattr(xnc.NetCDF4ArrayWrapper, "_getitem", noting)
-    with xr.open_dataset(path, chunks=chunks) as ds:
+    monkeypatch.setattr(xnc.NetCDF4ArrayWrapper, "get_array", slow)
+    with xr.open_dataset(path) as ds:
         seq = sequence_from_dataset(ds, prefetch=False)
-        held.clear()
-        seq.frame(2)
+        loader = threading.Thread(target=seq.frame, args=(2,), name="loader")
+        loader.start()
+        assert reading.wait(10)
+        with NETCDF_LOCK:
+            order.append("flowseq's call")
+        loader.join(10)
         seq.close()
-    assert held  # the file was read
-    assert all(held) if chunks is None else not any(held)
+    assert order == ["frame read", "flowseq's call"]
 
 
 def _xarray_lock_free_elsewhere() -> bool:
@@ -1106,8 +1109,9 @@ def test_flowseqs_netcdf_lock_holds_xarrays_while_held_and_alone_does_not():
     assert not NETCDF_LOCK._is_owned() and _xarray_lock_free_elsewhere()
     with NETCDF_LOCK.alone():  # around xr.open_dataset, which takes xarray's itself
         assert NETCDF_LOCK._is_owned() and _xarray_lock_free_elsewhere()
-        with NETCDF_LOCK:  # a nested hold does not take them either (xarray may hold them in this thread)
-            assert _xarray_lock_free_elsewhere()
+        with NETCDF_LOCK:  # a whole hold within takes them (flowseq's reads through xarray's lazy views)
+            assert not _xarray_lock_free_elsewhere()
+        assert _xarray_lock_free_elsewhere()
     assert not NETCDF_LOCK._is_owned()
 
 

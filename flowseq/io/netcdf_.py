@@ -54,45 +54,52 @@ def _xarray_locks():
 class LibraryLock:
     """The lock around flowseq's netCDF-C calls: re-entrant, and xarray's locks with it.
 
-    netCDF-C is not thread-safe.  The thread that takes this lock first also
+    netCDF-C is not thread-safe.  A thread's first hold of this lock also
     takes xarray's netCDF-C and HDF5 locks (as xarray's netCDF4 backend
     combines them: xarray 2026 takes a combination in the order of the
-    locks' identities, which differs from process to process), and lets them
-    go with its last hold.  So a call of flowseq's never runs beside one that
+    locks' identities, which differs from process to process), and its last
+    hold lets them go.  So a call of flowseq's never runs beside one that
     xarray makes under its locks, in any thread (the data of a lazily opened
     dataset, dask's reads), and every thread takes the locks in one order:
-    this one first.  :meth:`alone` holds flowseq's part only, around code
-    that goes through xarray's netCDF4 backend, which takes xarray's
-    (non-reentrant) locks itself.
+    this one first (no flowseq code runs inside xarray's locks).
+    :meth:`alone` holds flowseq's part only, around a call through xarray's
+    netCDF4 backend, which takes xarray's (non-reentrant) locks itself; a
+    hold of the whole lock within it takes xarray's locks as usual.
     """
 
     def __init__(self) -> None:
         self._own = threading.RLock()
-        self._local = threading.local()  # per thread: holds (depth), holds alone, xarray's locks taken
+        self._local = threading.local()  # per thread: whole holds (depth), and xarray's locks while taken
 
-    def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
-        if not self._own.acquire(blocking, timeout):
+    def acquire(self, blocking: bool = True) -> bool:
+        if not self._own.acquire(blocking):
             return False
         local = self._local
-        depth = getattr(local, "depth", 0)
-        if depth == 0 and not getattr(local, "alone", 0):
-            xarray = _xarray_locks()
-            if not (xarray.acquire(blocking=blocking) if hasattr(xarray, "acquire") else True):
-                self._own.release()  # (non-blocking, xarray's taken elsewhere: none of them held)
-                return False
-            local.xarray = xarray
-        local.depth = depth + 1
+        try:
+            depth = getattr(local, "depth", 0)
+            if depth == 0:
+                xarray = _xarray_locks()
+                if hasattr(xarray, "acquire") and not xarray.acquire(blocking=blocking):
+                    self._own.release()  # (non-blocking, xarray's held elsewhere: none of them held)
+                    return False
+                local.xarray = xarray
+            local.depth = depth + 1
+        except BaseException:  # (interrupted while waiting for xarray's): nothing left held
+            if getattr(local, "depth", 0) == 0:
+                self._own.release()
+            raise
         return True
 
     def release(self) -> None:
         local = self._local
         local.depth -= 1
-        xarray = getattr(local, "xarray", None)
-        if local.depth == 0 and xarray is not None:
-            local.xarray = None
-            if hasattr(xarray, "release"):
-                xarray.release()
-        self._own.release()
+        try:
+            if local.depth == 0:
+                xarray, local.xarray = getattr(local, "xarray", None), None
+                if hasattr(xarray, "release"):
+                    xarray.release()
+        finally:
+            self._own.release()
 
     def __enter__(self) -> LibraryLock:
         self.acquire()
@@ -113,13 +120,8 @@ class LibraryLock:
                 "flowseq's netCDF-C lock is held by this thread with xarray's locks: a call through xarray's "
                 "netCDF4 backend here would wait for them forever"
             )
-        self._own.acquire()
-        self._local.alone = getattr(self._local, "alone", 0) + 1
-        try:
+        with self._own:
             yield
-        finally:
-            self._local.alone -= 1
-            self._own.release()
 
 
 #: held around every netCDF-C call made by flowseq (the library is not thread-safe): see LibraryLock

@@ -159,16 +159,10 @@ class MemoryStore(Store):
         self.source = source
 
     def load(self, i: int) -> Frame:
-        if any(self._ds[n].chunks is not None for n in self.variables):
-            # dask reads in its own threads (xarray's locks there; flowseq's engine takes flowseq's):
-            # holding flowseq's lock here while they work would deadlock the flowseq engine's reads
-            return _contiguous({n: self._ds[n].isel(time=i).values for n in self.variables})
-        from ..io.netcdf_ import NETCDF_LOCK
-
-        # a lazily opened file is read here, in this thread (a prefetch thread, often), through
-        # xarray, which takes its locks inside: flowseq's first, as every flowseq thread takes them
-        with NETCDF_LOCK.alone():
-            return _contiguous({n: self._ds[n].isel(time=i).values for n in self.variables})
+        # a lazily opened file is read through xarray, which holds its locks around each read, and
+        # flowseq's netCDF-C calls hold them too (flowseq.io.netcdf_.LibraryLock): no lock here, where
+        # a lazy view of another sequence may wait for that sequence's prefetch thread
+        return _contiguous({n: self._ds[n].isel(time=i).values for n in self.variables})
 
 
 class MultiTimeStore(Store):
