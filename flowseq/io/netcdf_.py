@@ -43,11 +43,11 @@ __all__ = ["read_netcdf", "write_netcdf", "open_frames", "NetCDFFrameSource", "F
 
 
 def _xarray_locks():
-    """xarray's netCDF-C and HDF5 locks, combined as its netCDF4 backend combines them (its order)."""
+    """xarray's netCDF-C and HDF5 locks, combined as its netCDF4 backend combines them (its order); None without."""
     try:
         from xarray.backends.locks import HDF5_LOCK, NETCDFC_LOCK, combine_locks
     except ImportError:  # pragma: no cover - an xarray without them
-        return contextlib.nullcontext()
+        return None
     return combine_locks([NETCDFC_LOCK, HDF5_LOCK])
 
 
@@ -79,7 +79,7 @@ class LibraryLock:
             depth = getattr(local, "depth", 0)
             if depth == 0:
                 xarray = _xarray_locks()
-                if hasattr(xarray, "acquire") and not xarray.acquire(blocking=blocking):
+                if xarray is not None and not xarray.acquire(blocking=blocking):
                     self._own.release()  # (non-blocking, xarray's held elsewhere: none of them held)
                     return False
                 local.xarray = xarray
@@ -96,7 +96,7 @@ class LibraryLock:
         try:
             if local.depth == 0:
                 xarray, local.xarray = getattr(local, "xarray", None), None
-                if hasattr(xarray, "release"):
+                if xarray is not None:
                     xarray.release()
         finally:
             self._own.release()
