@@ -8,7 +8,9 @@ are moved at random, so that the cell centres are scattered; binary
   triangulation, point location), against reading one frame; the grid has
   about as many cells as the mesh, inside it;
 * per frame: mapping its values onto the grid (one sparse product per
-  variable) against reading them (target: mapping <= 0.5 x reading);
+  variable, :func:`flowseq.kernels.sparse.csr_apply`) against reading them
+  (target: mapping <= 0.5 x reading), and against scipy's product with the
+  same matrix (the mapping before that kernel), in the same rounds;
 * reading speed of the field files (foamlib) against a plain parse of the
   same bytes (``np.frombuffer`` for binary, ``np.fromstring`` for ASCII).
 
@@ -32,6 +34,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # this checkout's flowseq and t
 from cfd_cases import block_mesh, linear_p, linear_u, write_case, write_field  # noqa: E402
 
 NFRAMES = 20
+#: passes over the frames (each frame's read, mapping and scipy product, interleaved)
+ROUNDS = 3
 
 
 def best(fn, repeat=3):
@@ -94,20 +98,34 @@ def main() -> None:
         frames = FoamFrames(case)
         t_centres, pts = best(lambda: FoamFrames(case).points(), repeat=1)
         t_map, pmap = best(lambda: PointMap(pts, grid), repeat=1)
-        read_times, map_times = [], []
-        for i in range(1, NFRAMES + 1):
-            t_read, values = best(lambda i=i: frames.read(i), repeat=1)
-            t_apply, _ = best(lambda values=values: {n: pmap.apply(v) for n, v in values.items()}, repeat=1)
-            read_times.append(t_read)
-            map_times.append(t_apply)
+        n_pts = len(pts)
+        read_times, map_times, scipy_times = [], [], []
+        for _ in range(ROUNDS):
+            for i in range(1, NFRAMES + 1):
+                # each product right after its frame's read, as a sequence does: the values fresh,
+                # the matrix pushed out of the caches by the read
+                t_read, values = best(lambda i=i: frames.read(i), repeat=1)
+                t_apply, _ = best(lambda values=values: {n: pmap.apply(v) for n, v in values.items()}, repeat=1)
+                values = frames.read(i)
+                t_scipy, _ = best(
+                    lambda values=values: {n: pmap.matrix @ v.reshape(n_pts, -1) for n, v in values.items()}, repeat=1
+                )
+                read_times.append(t_read)
+                map_times.append(t_apply)
+                scipy_times.append(t_scipy)
         read, mapped = float(np.median(read_times)), float(np.median(map_times))
         print(
             f"mapping built once: cell centres {t_centres:.2f} s + triangulation/location {t_map:.2f} s "
             f"= {(t_centres + t_map) / read:.0f} x reading one frame"
         )
         print(
-            f"per frame (median of {NFRAMES}): read U and p {read * 1e3:.1f} ms, map {mapped * 1e3:.1f} ms: "
+            f"per frame (median of {ROUNDS} x {NFRAMES}): read U and p {read * 1e3:.1f} ms, map {mapped * 1e3:.1f} ms: "
             f"map / read = {mapped / read:.2f} (target <= 0.5)"
+        )
+        ratio = np.median(np.array(map_times) / np.array(scipy_times))
+        print(
+            f"  the product alone, scipy's (the mapping before flowseq's kernel) {np.median(scipy_times) * 1e3:.1f} ms: "
+            f"map / scipy = {ratio:.2f} (median of the frames' ratios)"
         )
 
         seq = flowseq.open_sequence(case, grid=grid, prefetch=False)

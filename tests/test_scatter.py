@@ -96,3 +96,67 @@ def test_bad_input():
     m = PointMap(np.random.default_rng(0).uniform(0, 1, (50, 3)), g, "nearest")
     with pytest.raises(FieldError, match=r"U has 49 values, but the mesh has 50 points"):
         m.apply(np.zeros(49), "U")
+
+
+def _random_csr(rng, rows: int, cols: int, lengths) -> object:
+    """A CSR matrix whose rows have the given numbers of entries (repeated columns allowed, in random order)."""
+    import scipy.sparse as sp
+
+    lengths = np.asarray(lengths)
+    indptr = np.concatenate([[0], np.cumsum(lengths)])
+    indices = rng.integers(0, cols, indptr[-1])
+    data = rng.standard_normal(indptr[-1])
+    return sp.csr_matrix((data, indices, indptr), shape=(rows, cols))
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 9])
+@pytest.mark.parametrize("itype", [np.uint32, np.uint64])
+def test_csr_apply_gives_scipys_product_bit_for_bit(k, itype):
+    """Rows of 0 to 7 entries (the three- and four-entry rows are written out, the rest looped), any component count."""
+    from flowseq.kernels.sparse import csr_apply
+
+    rng = np.random.default_rng(11)
+    rows, cols = 500, 300
+    m = _random_csr(rng, rows, cols, rng.integers(0, 8, rows))
+    assert {0, 1, 3, 4, 7} <= set(np.diff(m.indptr))
+    values = rng.standard_normal((cols, k))
+    out = np.full((rows, k), np.nan)
+    csr_apply(m.indptr.astype(itype), m.indices.astype(itype), m.data, values, out)
+    expected = m @ values
+    assert np.array_equal(out, expected)  # the same sums in the same order: not a bit apart
+    # a second way: each row summed by hand, in entry order
+    r = 17
+    terms = [m.data[j] * values[m.indices[j]] for j in range(m.indptr[r], m.indptr[r + 1])]
+    np.testing.assert_array_equal(out[r], sum(terms, np.zeros(k)))
+
+
+def test_csr_apply_index_type():
+    from flowseq.kernels.sparse import index_dtype
+
+    assert index_dtype(10, 2**32 - 1) is np.uint32
+    assert index_dtype(2**32, 5) is np.uint64 and index_dtype(5, 2**32) is np.uint64
+
+
+@pytest.mark.parametrize("method", ["linear", "nearest", "bin"])
+def test_apply_is_the_matrix_product(points, method):
+    """apply (flowseq's kernel) equals scipy's product with the map's matrix, scalars and vectors, every method."""
+    g = Grid([0, 0, 0], [1, 1, 1], (9, 7, 5))
+    with pytest.warns(FlowseqWarning) if method == "bin" else _no_warning():
+        m = PointMap(points, g, method)
+    rng = np.random.default_rng(5)
+    for values in (rng.standard_normal(len(points)), rng.standard_normal((len(points), 3))):
+        out = m.apply(values)
+        expected = m.matrix @ values.reshape(len(points), -1)
+        if method == "bin":  # then the empty cells are filled from their neighbours: compare the others
+            filled = np.asarray(m.matrix.sum(axis=1)).ravel() > 0
+            assert filled.any()
+            np.testing.assert_array_equal(out.reshape(len(filled), -1)[filled], expected[filled])
+        else:
+            np.testing.assert_array_equal(out.reshape(expected.shape), expected)
+        assert out.shape == g.shape + values.shape[1:]
+
+
+def _no_warning():
+    import contextlib
+
+    return contextlib.nullcontext()

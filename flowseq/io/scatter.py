@@ -1,8 +1,9 @@
 """Scattered points (the cells or nodes of a CFD mesh) onto a flowseq :class:`~flowseq.grid.Grid`.
 
 A :class:`PointMap` is built **once** per mesh, from the points and the grid;
-mapping a frame's values is then one sparse matrix product (plus, for
-``"bin"``, the neighbour fill of empty bins).  Three methods:
+mapping a frame's values is then one sparse matrix product
+(:func:`flowseq.kernels.sparse.csr_apply`; plus, for ``"bin"``, the
+neighbour fill of empty bins).  Three methods:
 
 - ``"linear"`` (default): barycentric interpolation in the Delaunay
   triangulation of the points (:class:`scipy.spatial.Delaunay`).  A field
@@ -33,6 +34,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import FieldError, FlowseqWarning, check_option
 from ..grid import Grid
+from ..kernels.sparse import csr_apply, index_dtype
 from ._binning import fill_from_neighbours, user_stacklevel
 
 __all__ = ["Mapping", "Outside", "MAPPINGS", "PointMap", "FLAT_RTOL"]
@@ -160,6 +162,10 @@ class PointMap:
             self._matrix = self._bin_matrix(pts)
         else:
             self._matrix = self._interp_matrix(pts)
+        # the matrix as csr_apply takes it: unsigned indices, float64 weights (built once, used every frame)
+        m = self._matrix
+        itype = index_dtype(m.nnz, m.shape[1])
+        self._csr = (m.indptr.astype(itype), m.indices.astype(itype), np.ascontiguousarray(m.data, dtype=np.float64))
 
     # -- construction ------------------------------------------------------------
     @staticmethod
@@ -301,7 +307,9 @@ class PointMap:
                 f"{self.source}: {name} has {v.shape[0]} values, but the mesh has {self.npoints} points; "
                 "the mesh of a sequence must not change"
             )
-        out = self._matrix @ v.reshape(self.npoints, -1)
+        columns = np.ascontiguousarray(v.reshape(self.npoints, -1))
+        out = np.empty((self._matrix.shape[0], columns.shape[1]))
+        csr_apply(*self._csr, columns, out)  # the matrix product, as scipy's (same sums, in half its time)
         if self.method == "bin" and not self._defined.all():
             fill_from_neighbours(out, self._defined, self.grid.shape)
         shape = self.grid.shape if v.ndim == 1 else self.grid.shape + v.shape[1:]
