@@ -8,7 +8,9 @@ time) and what to do about it.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from typing import get_args
 
 __all__ = [
@@ -102,6 +104,20 @@ class ScriptError(FlowseqError):
 
 class FlowseqWarning(UserWarning):
     """Something was done that the user may not have intended."""
+
+
+@contextlib.contextmanager
+def reopening(what: str, files: str = "its files") -> Iterator[None]:
+    """Around reopening the files of an unpickled ``what``: a FlowseqError raised notes where they must be."""
+    try:
+        yield
+    except FlowseqError as exc:
+        if hasattr(exc, "add_note"):  # Python >= 3.11
+            exc.add_note(
+                f"flowseq: reopening a pickled {what} failed; where it is unpickled (a dask worker, an MPI "
+                f"rank, another process) {files} must be at the same absolute path"
+            )
+        raise
 
 
 def check_option(name: str, value: object, alias: object) -> str:

@@ -124,6 +124,21 @@ def test_compute_dask_steady_uneven_chunks(client, steady_drag):
     assert np.array_equal(forces.compute(), ref)
 
 
+def test_compute_dask_steady_field_opened_lazily(client, grid, tmp_path):
+    """A steady field read lazily by the flowseq engine ships to the workers (they open the file again)."""
+    from flowseq import write_field
+
+    path = tmp_path / "u.nc"
+    write_field(make_field(grid, {"U_fluid": _velocity(grid, 1)}), path)
+    pos, vel, rad = _particles(1200, seed=5)
+    with xr.open_dataset(path, engine="flowseq") as field:
+        drag = DragForce(field, LAW, region=DRAG_REGION)
+        ref = drag.compute(pos, vel, rad)
+        forces = compute_dask(drag, da.from_array(pos, chunks=(400, 3)), vel, rad)
+        assert np.array_equal(forces.compute(), ref)
+    assert (ref != 0).any()
+
+
 def test_compute_dask_float32_and_dataarray(client, steady_drag):
     pos, vel, rad = _particles(500, seed=3)
     pos32 = pos.astype(np.float32)

@@ -908,6 +908,117 @@ def test_a_sequence_built_from_a_store_does_not_pickle():
         pickle.dumps(seq)
 
 
+FRESH_DATASET = """
+import pickle, sys
+import numpy as np
+
+with open(sys.argv[1], "rb") as f:
+    ds = pickle.load(f)
+np.savez(sys.argv[2], **{name: ds[name].values for name in ds.data_vars})
+ds.close()
+"""
+
+
+def _lazy_dataset(tmp_path, kind):
+    """A lazily read dataset of flowseq files, of each kind a user opens: steady, multi-time, window, sequences."""
+    steady = frame_ds(0.3)
+    if kind == "engine-steady-netcdf":
+        flowseq.write_field(steady, tmp_path / "u.nc")
+        return xr.open_dataset(tmp_path / "u.nc", engine="flowseq")
+    if kind == "engine-steady-hdf5-chunked":
+        flowseq.write_field(steady, tmp_path / "u.h5")
+        return xr.open_dataset(tmp_path / "u.h5", engine="flowseq", chunks={})
+    if kind == "engine-multi-time-window":
+        flowseq.write_field(memory_sequence(TIMES).dataset.load(), tmp_path / "all.nc")
+        return xr.open_dataset(tmp_path / "all.nc", engine="flowseq", window=((0.6, 0.2, 0.1), (1.6, 1.2, 0.9)))
+    if kind == "engine-sequence-file":
+        return xr.open_dataset(write_sequence(tmp_path, TIMES), engine="flowseq")
+    return open_sequence(write_sequence(tmp_path, TIMES)).dataset  # "sequence-dataset"
+
+
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "engine-steady-netcdf",
+        "engine-steady-hdf5-chunked",
+        "engine-multi-time-window",
+        "engine-sequence-file",
+        "sequence-dataset",
+    ],
+)
+def test_a_lazy_dataset_pickles_and_reads_the_same_in_a_fresh_process(tmp_path, monkeypatch, kind):
+    """What dask ships to its workers: the dataset pickles as its files, opened again where it is unpickled."""
+    monkeypatch.chdir(tmp_path)
+    ds = _lazy_dataset(tmp_path, kind)
+    with ds:
+        (tmp_path / "ds.pkl").write_bytes(pickle.dumps(ds))
+        expected = {name: ds[name].values for name in ds.data_vars}
+    assert expected and all(v.size for v in expected.values())
+    _run_fresh(FRESH_DATASET, tmp_path / "ds.pkl", tmp_path / "got.npz", cwd=tmp_path / "elsewhere")
+    with np.load(tmp_path / "got.npz") as got:
+        _assert_same(dict(got), expected)
+
+
+def test_a_lazy_dataset_pickled_reads_nothing_until_asked(tmp_path, monkeypatch):
+    from flowseq.io.reader import FrameSource
+
+    reads = []
+    real = FrameSource._read_block
+    monkeypatch.setattr(FrameSource, "_read_block", lambda self, name, *a: reads.append(name) or real(self, name, *a))
+    ds = _lazy_dataset(tmp_path, "engine-multi-time-window")
+    with ds:
+        blob = pickle.dumps(ds)
+        expected = ds.isel(time=2).load()
+    reads.clear()
+    with pickle.loads(blob) as back:
+        assert reads == []  # the file reopened: its header read, no values
+        xr.testing.assert_identical(back.isel(time=2).load(), expected)
+        assert sorted(reads) == ["U_fluid", "rho_fluid"]  # one frame of each variable
+
+
+def test_a_pickled_lazy_dataset_whose_file_changed_is_refused(tmp_path):
+    path = tmp_path / "all.nc"
+    flowseq.write_field(memory_sequence(TIMES).dataset.load(), path)
+    with xr.open_dataset(path, engine="flowseq") as ds:
+        blob = pickle.dumps(ds)
+    flowseq.write_field(memory_sequence([0.0, 0.5, 1.5, 2.5]).dataset.load(), path, force=True)
+    with pytest.raises(
+        FlowseqError,
+        match=r"all.nc: changed after it was opened and pickled: its 4 frame times differ from the 4 pickled",
+    ):
+        pickle.loads(blob)
+    flowseq.write_field(frame_ds(0.3, grid=Grid((0.0, 0.0, 0.0), (2.0, 1.5, 1.0), (4, 3, 4))), path, force=True)
+    with pytest.raises(FlowseqError, match=r"all.nc: changed after it was opened and pickled: its grid .* is not "):
+        pickle.loads(blob)
+    path.unlink()
+    with pytest.raises(FlowseqError, match=r"all.nc: no such file") as info:
+        pickle.loads(blob)
+    assert "the file must be at the same absolute path" in " ".join(getattr(info.value, "__notes__", []))
+
+
+def test_the_dataset_of_a_sequence_built_from_a_store_does_not_pickle():
+    from flowseq.sequence.core import FlowSequence
+    from flowseq.sequence.stores import MemoryStore
+
+    seq = FlowSequence(MemoryStore(memory_sequence(TIMES).dataset.load()))
+    with pytest.raises(SequenceError, match=r"cannot pickle the dataset of a sequence built from a frame store"):
+        pickle.dumps(seq.dataset)
+
+
+def test_a_drag_on_a_lazily_opened_steady_field_pickles(tmp_path, rng):
+    """A steady field ships as its dataset: one opened with the flowseq engine (lazily) too."""
+    flowseq.write_field(frame_ds(0.3, ufun=quadratic_u), tmp_path / "u.nc")
+    law = flowseq.SchillerNaumann(fluid_viscosity=1e-3, fluid_density=1000.0)
+    pos = rng.uniform([0.0, 0.0, 0.0], [2.0, 1.5, 1.0], (200, 3))
+    vel = rng.normal(size=(200, 3))
+    rad = rng.uniform(1e-4, 2e-3, 200)
+    with xr.open_dataset(tmp_path / "u.nc", engine="flowseq") as field:
+        drag = flowseq.DragForce(field, law, region=flowseq.Block(0.0, 2.0, 0.0, 1.5, 0.0, 1.0))
+        back = pickle.loads(pickle.dumps(drag))
+        np.testing.assert_array_equal(back.compute(pos, vel, rad), drag.compute(pos, vel, rad), strict=True)
+        assert np.abs(drag.compute(pos, vel, rad)).max() > 0
+
+
 @pytest.mark.parametrize("swap", [False, True])
 def test_a_background_read_takes_xarrays_locks_in_xarrays_order(monkeypatch, swap):
     # xarray 2026 takes a combination of locks in the order of their identities, which differ from

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, DTypeLike
 from xarray.backends.common import BackendArray
 from xarray.core import indexing
 
-from ..errors import FieldError, FieldFileError, FlowseqError, SequenceError, check_option
+from ..errors import FieldError, FieldFileError, FlowseqError, SequenceError, check_option, reopening
 from ..field import COMPONENTS, SPATIAL_DIMS, make_field
 from ..grid import Grid
 from ..source import check_values
@@ -155,6 +155,7 @@ class FrameSource:
     ) -> None:
         self.path = Path(path)
         self.missing: MissingPolicy = check_option("missing", missing, MissingPolicy)
+        self._opened_with = dict(window=window, halo=halo, keep_open=keep_open, missing=missing)  # (for pickling)
         self._keep_open = bool(keep_open)
         self._handle = None
         self._closed = False
@@ -460,6 +461,17 @@ class FrameSource:
                     self._handle = None
             self._closed = True
 
+    def __reduce__(self):
+        """Pickled as the file and how it was opened (a lazy dataset of it pickles with it: dask, a worker).
+
+        Unpickling opens the file again (its header only), in this process or
+        another, and checks that its grid, frame times and variables are the
+        ones pickled: a :class:`~flowseq.errors.FieldFileError` if the file
+        changed.  The file must be at the same absolute path there.
+        """
+        expect = (self.file_grid, None if self.times is None else np.array(self.times), tuple(self.variables))
+        return (_reopen_source, (type(self), str(self.path.absolute()), self._opened_with, expect))
+
     def __enter__(self) -> FrameSource:
         return self
 
@@ -491,6 +503,25 @@ class FrameSource:
     def __repr__(self) -> str:
         t = "steady" if self.times is None else f"{len(self)} frames, t = {self.times[0]:.6g}..{self.times[-1]:.6g}"
         return f"<{type(self).__name__} {self.path} ({t}; {', '.join(self.variables)}; {self.grid.describe()})>"
+
+
+def _reopen_source(cls: type[FrameSource], path: str, opened_with: dict, expect: tuple) -> FrameSource:
+    """Unpickle a :class:`FrameSource`: open ``path`` again, checked against what was pickled."""
+    with reopening("field file", "the file"):
+        if not Path(path).exists():
+            raise FieldFileError("no such file", Path(path))
+        src = cls(path, **opened_with)
+    grid, times, names = expect
+    if not src.file_grid.isclose(grid):
+        problem = f"its grid {src.file_grid} is not {grid}"
+    elif (src.times is None) != (times is None) or (times is not None and not np.array_equal(src.times, times)):
+        problem = f"its {len(src)} frame times differ from the {1 if times is None else len(times)} pickled"
+    elif tuple(src.variables) != names:
+        problem = f"its variables {tuple(src.variables)} are not {names}"
+    else:
+        return src
+    src.close()
+    raise FieldFileError(f"changed after it was opened and pickled: {problem}; open it again", Path(path))
 
 
 class _LazyFrameArray(BackendArray):

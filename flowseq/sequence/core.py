@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import xarray as xr
 
-from ..errors import FieldError, FlowseqError, FlowseqWarning, SequenceError
+from ..errors import FieldError, FlowseqError, FlowseqWarning, SequenceError, reopening
 from ..field import DENSITY, make_field
 from ..frame_cache import FrameCache
 from ..grid import Grid
@@ -83,6 +83,40 @@ def _close_parts(cache: FrameCache, store: Store) -> None:
     """Stop the prefetch thread, drop the cached frames, close the store's files."""
     cache.close()
     store.close()
+
+
+class _Frames:
+    """The frames behind a sequence's lazy dataset: its cache's frames, and what ``ds.close()`` closes.
+
+    Not the sequence itself (the dataset outlives a sequence dropped after
+    ``.dataset``), but pickled as it (``reduced``, its :meth:`FlowSequence.__reduce__`):
+    the dataset of a sequence pickles, for dask workers, and unpickles onto the
+    frames of a sequence opened afresh.
+    """
+
+    def __init__(self, cache: FrameCache, store: Store, reduced: tuple | None, keep: object = None) -> None:
+        self._cache, self._store, self._reduced = cache, store, reduced
+        self._keep = keep  # the reopened sequence, whose frames these are
+
+    def get(self, i: int):
+        return self._cache.get(i)
+
+    def close(self) -> None:
+        _close_parts(self._cache, self._store)
+
+    def __reduce__(self):
+        if self._reduced is None:
+            raise SequenceError(
+                "cannot pickle the dataset of a sequence built from a frame store directly: nothing records how "
+                "to open it again; open it with flowseq.open_sequence or flowseq.sequence.sequence_from_dataset"
+            )
+        return (_frames_of, self._reduced)
+
+
+def _frames_of(reopen: Callable[..., FlowSequence], args: tuple) -> _Frames:
+    """Unpickle :class:`_Frames`: the sequence reopened (:func:`_reopen`), and its frames."""
+    seq = reopen(*args)
+    return _Frames(seq._cache, seq._store, seq._reduced(), keep=seq)
 
 
 class FlowSequence:
@@ -429,8 +463,8 @@ class FlowSequence:
         return self._dataset
 
     def _build_dataset(self) -> xr.Dataset:
-        close = functools.partial(_close_parts, self._cache, self._store)  # what close() closes, not the sequence
-        ds = lazy_dataset(self._cache.get, self.grid, self.times, self._store.variables, self._store.attrs, close)
+        frames = _Frames(self._cache, self._store, self._reduced())
+        ds = lazy_dataset(frames.get, self.grid, self.times, self._store.variables, self._store.attrs, frames.close)
         for key, val in self._period_attrs().items():
             ds.attrs[key] = val
         ds.attrs["source"] = self.source
@@ -497,11 +531,18 @@ class FlowSequence:
         (:class:`~flowseq.errors.SequenceError` if its files changed).  The
         files must be at the same absolute path where it is unpickled.
         """
-        if self._opened_with is None:
+        reduced = self._reduced()
+        if reduced is None:
             raise SequenceError(
                 f"cannot pickle {self!r}: it was built from a frame store directly, so nothing records how to "
                 "open it again; open it with flowseq.open_sequence or flowseq.sequence.sequence_from_dataset"
             )
+        return reduced
+
+    def _reduced(self) -> tuple | None:
+        """:meth:`__reduce__`'s value; None for a sequence that cannot be pickled."""
+        if self._opened_with is None:
+            return None
         opener, args, keywords = self._opened_with
         expect = {
             "times": np.array(self.times),
@@ -539,15 +580,8 @@ class FlowSequence:
 
 def _reopen(opener: Callable[..., FlowSequence], args: tuple, keywords: dict, expect: Mapping) -> FlowSequence:
     """Unpickle a :class:`FlowSequence`: ``opener(*args, **keywords)``, checked against ``expect``."""
-    try:
+    with reopening("FlowSequence"):
         seq = opener(*args, **keywords)
-    except FlowseqError as exc:
-        if hasattr(exc, "add_note"):  # Python >= 3.11
-            exc.add_note(
-                "flowseq: reopening a pickled FlowSequence failed; where it is unpickled (a dask worker, an MPI "
-                "rank, another process) its files must be at the same absolute path"
-            )
-        raise
     problem = seq._difference(expect)
     if problem:
         seq.close()
