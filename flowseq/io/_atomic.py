@@ -16,7 +16,6 @@ import errno as _errno
 import gc
 import os
 import re
-import resource
 import sys
 import tempfile
 import traceback
@@ -24,6 +23,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..errors import FlowseqError, OutputExistsError, WriteError
+
+try:
+    import resource
+except ImportError:  # Windows: no file-size limit to ask about
+    resource = None
 
 __all__ = [
     "GuardedFile",
@@ -62,20 +66,28 @@ def _not_a_folder(path: Path) -> Path | None:
     return None
 
 
+def _size_limit() -> int | None:
+    """The soft file-size limit (``ulimit -f``) in bytes; None without one (or where there are none)."""
+    if resource is None:
+        return None
+    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    return None if soft == resource.RLIM_INFINITY else int(soft)
+
+
 def _probe(path: Path | None) -> int | None:
     """The likely cause of a library failure that gave no errno: the file-size limit, a full or read-only disk."""
     if path is None:
         return None
-    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    soft = _size_limit()
     try:
         size = path.stat().st_size if path.exists() else 0
     except OSError:
         size = 0
-    if soft != resource.RLIM_INFINITY and size + _NEAR >= soft:
+    if soft is not None and size + _NEAR >= soft:
         return _errno.EFBIG
     try:
         st = os.statvfs(path.parent)
-    except OSError:
+    except (OSError, AttributeError):  # (no statvfs: Windows)
         return None
     if st.f_flag & os.ST_RDONLY:
         return _errno.EROFS
@@ -116,8 +128,8 @@ def os_reason(exc: BaseException, path: str | os.PathLike | None = None, probe: 
     """
     code = _errno_of(exc, Path(probe) if probe is not None else None)
     if code == _errno.EFBIG:
-        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
-        limit = "" if soft == resource.RLIM_INFINITY else f" (the file-size limit, ulimit -f, is {soft} bytes)"
+        soft = _size_limit()
+        limit = "" if soft is None else f" (the file-size limit, ulimit -f, is {soft} bytes)"
         return code, f"file too large{limit}"
     if code == _errno.ENOSPC:
         return code, "no space left on the device"

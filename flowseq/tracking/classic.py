@@ -48,6 +48,7 @@ import mmap
 import os
 import struct
 import sys
+import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -264,8 +265,22 @@ def _parse(head: _Header, path: Path) -> Layout:
 def _write_all(fd: int, data: memoryview, offset: int, piece: int = PIECE_BYTES) -> None:
     """``pwrite`` all of ``data`` at ``offset``, in pieces of at most ``piece`` bytes."""
     while data:
-        done = os.pwrite(fd, data[:piece], offset)
+        done = _pwrite(fd, data[:piece], offset)
         data, offset = data[done:], offset + done
+
+
+#: a seek and a write, where there is no ``os.pwrite`` (Windows): one at a time
+_SEEK_LOCK = threading.Lock()
+
+
+def _pwrite(fd: int, data: memoryview, offset: int) -> int:
+    """``os.pwrite``, or where there is none a seek and a write under :data:`_SEEK_LOCK`; the bytes written."""
+    pwrite = getattr(os, "pwrite", None)
+    if pwrite is not None:
+        return pwrite(fd, data, offset)
+    with _SEEK_LOCK:
+        os.lseek(fd, offset, os.SEEK_SET)
+        return os.write(fd, data)
 
 
 @functools.cache
@@ -465,7 +480,8 @@ class RecordFile:
         sizes = [8] + [8 * self.n] * (len(names) - 1)
         if any(b1 - b0 != s for b0, b1, s in zip(begins, begins[1:], sizes)) or layout.recsize != sum(sizes):
             raise ValueError(f"{path}: the records are not a float64 value and rows of {self.n} float64, side by side")
-        self.fd = os.open(path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+        # (O_BINARY: Windows would write a file opened without it as text)
+        self.fd = os.open(path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0))
         self.direct_fd = -1
         if direct and hasattr(os, "O_DIRECT"):
             try:
@@ -511,7 +527,7 @@ class RecordFile:
         """Write the whole pages ``a .. b`` with ``O_DIRECT``; returns where it stopped (``b``, or less if refused)."""
         while a < b and self.direct_fd >= 0:
             try:
-                done = os.pwrite(self.direct_fd, data[a - origin : b - origin], a)
+                done = _pwrite(self.direct_fd, data[a - origin : b - origin], a)
             except OSError as exc:
                 if exc.errno != errno.EINVAL:
                     raise
