@@ -8,7 +8,9 @@ Schiller-Naumann, constant density.  Prints the ratios (targets of issue 16):
   from the velocity, added mass, torque) vs ``DragForce`` (target <= 2.5);
 - each term alone vs ``DragForce`` (for reading where the time goes);
 - a transient 2-frame linear sequence, every term on (the time derivative
-  from the blend's rate weights) vs its ``DragForce``.
+  from the blend's rate weights) vs its ``DragForce``;
+- every term in a rotating region (MRF) holding every particle vs
+  ``DragForce`` with the same region.
 
 The machine is shared and noisy: the variants are timed round-robin and
 every timing is the median of several rounds.
@@ -81,13 +83,20 @@ def main() -> None:
     fns["FluidForces all terms, 2-frame sequence"] = lambda: sfull.compute(
         pos, vel, rad, time=0.3, angular_velocities=omp
     )
+    # a rotor holding every particle (its axis through the box's centre): the field read where the frozen
+    # rotor is, the kinematics turned into the lab's; against DragForce with the same rotor
+    rotor = flowseq.MRF(flowseq.Cylinder("z", 0.5, 0.5, 0.75, -0.1, 1.1), 3.0, velocity="relative")
+    mdrag = flowseq.DragForce(ds, law, region=region, mrf=rotor)
+    mfull = flowseq.FluidForces(ds, law, region=region, mrf=rotor, **every)
+    fns["DragForce, MRF"] = lambda: mdrag.compute(pos, vel, rad, time=0.3)
+    fns["FluidForces all terms, MRF"] = lambda: mfull.compute(pos, vel, rad, time=0.3, angular_velocities=omp)
     for fn in fns.values():  # compile and warm up
         fn()
     t = timed_round_robin(fns, 3 if opts.quick else 7)
     base = t["DragForce"]
     print(f"field {n_side}^3 float64, {n:.0e} particles; DragForce.compute {base * 1e3:.1f} ms")
     for k, v in t.items():
-        ref = t["DragForce, 2-frame sequence"] if "sequence" in k else base
+        ref = t["DragForce, 2-frame sequence"] if "sequence" in k else t["DragForce, MRF"] if "MRF" in k else base
         print(f"{k:45s} {v * 1e3:8.1f} ms   ratio {v / ref:5.2f}")
     print(
         f"targets: drag alone <= 1.05 (got {t['FluidForces drag alone'] / base:.2f}), "

@@ -297,11 +297,6 @@ class FluidForces:
             )
             if on
         )
-        if self.drag.mrf and (self.terms or self.torque):
-            raise FlowseqError(
-                f"FluidForces with an MRF region computes the drag only; the terms {', '.join(self.terms) or 'torque'} "
-                "need the gradient of a rotating field, which is not available: drop mrf= or the terms"
-            )
         self._names = [VELOCITY]
         if self.drag.use_density_field:
             self._names.append(DENSITY)
@@ -404,7 +399,8 @@ class FluidForces:
             terms[12] = 0.0 if angular_velocities is None else 1.0
             terms[13] = 0.0 if accelerations is None else 1.0
             frames = (fr.arrays[VELOCITY], fr.arrays[DENSITY], fr.arrays["_pressure"])
-            counts = run(_kf.forces, n, (pos, vel, rad, omp, acc), frames, params, terms, (out, cpl, status))
+            mrf = self.drag._mrf_rows(t)
+            counts = run(_kf.forces, n, (pos, vel, rad, omp, acc), frames, params, terms, mrf, (out, cpl, status))
             if any(counts):
                 self.drag.raise_for_status(tally(DRAG_COUNTS, counts), status, pos, vel, rad, t)
         return out, (cpl if coupling else None), status

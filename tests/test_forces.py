@@ -208,6 +208,155 @@ def test_neutrally_buoyant_particle_follows_a_fluid_element():
     assert np.all(plain["total"] == plain["drag"])
 
 
+# -- rotating (MRF) regions: every term in the lab frame ---------------------------------------------
+
+ROTOR = flowseq.Cylinder("z", 0.1, -0.05, 0.7, 0.0, 0.5)  # its axis off the origin: o = (0.1, -0.05, .)
+ORIGIN = np.array([0.1, -0.05, 0.0])
+OMEGA = 1.9
+
+
+def _in_rotor(rng, n):
+    r = rng.uniform(0.0, 0.55, n)
+    th = rng.uniform(0.0, 2 * np.pi, n)
+    return np.stack([ORIGIN[0] + r * np.cos(th), ORIGIN[1] + r * np.sin(th), rng.uniform(0.1, 0.4, n)], axis=1)
+
+
+def _rotation(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_mrf_relative_still_field_is_the_solid_body_rotation(rng):
+    """A field at rest relative to the rotor is the rotor's solid-body rotation: every term as for that field stored."""
+    x, y, _ = centres()
+    stored = np.stack([-OMEGA * (y - ORIGIN[1]), OMEGA * (x - ORIGIN[0]), 0 * x], axis=-1)
+    a = flowseq.FluidForces(
+        field(np.zeros(GRID.shape + (3,))), LAW, region=REGION, mrf=flowseq.MRF(ROTOR, OMEGA, "relative"), **ALL
+    )
+    b = flowseq.FluidForces(field(stored), LAW, region=REGION, **ALL)
+    pos = _in_rotor(rng, 300)
+    vel = rng.normal(scale=0.2, size=(300, 3))
+    acc = rng.normal(scale=0.1, size=(300, 3))
+    args = dict(angular_velocities=rng.normal(size=(300, 3)), accelerations=acc)
+    fa = a.compute(pos, vel, np.full(300, 1e-3), time=0.83, **args)
+    fb = b.compute(pos, vel, np.full(300, 1e-3), **args)
+    assert sorted(fa) == sorted(fb)
+    for name, value in fb.items():
+        assert np.abs(value).max() > 0, name
+        np.testing.assert_allclose(fa[name], value, rtol=1e-9, atol=1e-12 * np.abs(value).max(), err_msg=name)
+    # the centripetal acceleration -Omega^2 r, by hand
+    r = pos - ORIGIN
+    r[:, 2] = 0.0
+    np.testing.assert_allclose(fa["pressure_gradient"], RHO * volume(1e-3) * -(OMEGA**2) * r, rtol=1e-9, atol=1e-20)
+
+
+def test_mrf_absolute_uniform_field_turns_with_the_rotor(rng):
+    """A uniform stored velocity U0 is R(w t) U0 at time t: no gradient, Du/Dt = Omega x u (rho V of it)."""
+    u0 = np.array([0.3, -0.1, 0.05])
+    ff = flowseq.FluidForces(
+        field(np.broadcast_to(u0, GRID.shape + (3,)).copy()),
+        LAW,
+        region=REGION,
+        mrf=flowseq.MRF(ROTOR, OMEGA, "absolute"),
+        pressure_gradient=True,
+        lift=flowseq.SaffmanMei(),
+    )
+    pos = _in_rotor(rng, 50)
+    t = 0.41
+    u = _rotation(OMEGA * t) @ u0
+    f = ff.compute(pos, np.zeros((50, 3)), np.full(50, 1e-3), time=t)
+    np.testing.assert_allclose(
+        f["pressure_gradient"], RHO * volume(1e-3) * np.cross([0, 0, OMEGA], u) + 0 * pos, rtol=1e-12
+    )
+    np.testing.assert_array_equal(f["lift"], 0.0)  # no vorticity: no shear lift
+    outside = np.array([[-0.8, 0.8, 0.25]])  # in the drag region, not the rotor: the field as stored, steady
+    g = ff.compute(outside, np.zeros((1, 3)), [1e-3], time=t)
+    np.testing.assert_array_equal(g["pressure_gradient"], 0.0)
+
+
+def _linear(a, b, pos):
+    return pos @ a.T + b
+
+
+@pytest.mark.parametrize("frame", ["absolute", "relative"])
+@pytest.mark.parametrize("transient", [False, True])
+def test_mrf_terms_match_the_rotating_field_sampled_in_time(rng, frame, transient):
+    """A general linear frozen field (and pressure) in a rotor, against the lab field itself, stored as frames.
+
+    The second method: the lab field at t0 and t0 + dt, sampled on the grid
+    (exact for a linear field) and blended linearly in time; at the midpoint
+    its du/dt is the central difference (error O(dt^2)), its values and
+    gradients those of the midpoint to the same order.
+    """
+    a = rng.normal(size=(3, 3))
+    b = rng.normal(size=3)
+    a_t = rng.normal(size=(3, 3)) if transient else np.zeros((3, 3))  # the frozen field's own change in time
+    pa = rng.normal(size=3)
+    centres_xyz = np.stack([c.ravel() for c in centres()], axis=1)
+    w = np.array([0.0, 0.0, OMEGA])
+
+    def frozen(tau, pts):
+        return _linear(a + tau * a_t, b, pts)
+
+    def lab(tau, pts):
+        """The rotor's field as the lab sees it at time tau, at points pts (all inside the rotor here)."""
+        rot = _rotation(OMEGA * tau)
+        local = (pts - ORIGIN) @ rot  # R^T (x - o), row by row
+        u = frozen(tau, local + ORIGIN) @ rot.T
+        if frame == "relative":
+            u = u + np.cross(w, pts - ORIGIN)
+        p = (local + ORIGIN) @ pa
+        return u, p
+
+    t0, dt = 0.6, 1e-3
+    mrf = flowseq.MRF(ROTOR, OMEGA, frame)
+    if transient:
+        stored = [frozen(t, centres_xyz).reshape(GRID.shape + (3,)) for t in (0.0, 1.0)]
+        src = sequence_from_dataset(
+            _seq_ds(np.stack(stored), (0.0, 1.0), p=np.stack([(centres_xyz @ pa).reshape(GRID.shape)] * 2))
+        )
+    else:
+        src = field(frozen(0.0, centres_xyz).reshape(GRID.shape + (3,)), p=(centres_xyz @ pa).reshape(GRID.shape))
+    frames = [lab(t, centres_xyz) for t in (t0, t0 + dt)]
+    ref = sequence_from_dataset(
+        _seq_ds(
+            np.stack([u.reshape(GRID.shape + (3,)) for u, _ in frames]),
+            (t0, t0 + dt),
+            p=np.stack([p.reshape(GRID.shape) for _, p in frames]),
+        )
+    )
+    terms = dict(ALL, pressure_gradient="field", kinematic_pressure=True)
+    terms_v = dict(ALL)
+    pos = _in_rotor(rng, 200)
+    vel = rng.normal(scale=0.3, size=(200, 3))
+    args = (pos, vel, np.full(200, 1e-3))
+    kw = dict(time=t0 + dt / 2, angular_velocities=rng.normal(size=(200, 3)))
+    for options in (terms, terms_v):
+        got = flowseq.FluidForces(src, LAW, region=REGION, mrf=mrf, **options).compute(*args, **kw)
+        want = flowseq.FluidForces(ref, LAW, region=REGION, **options).compute(*args, **kw)
+        for name, value in want.items():
+            scale = np.abs(value).max()
+            assert scale > 0, name
+            np.testing.assert_allclose(got[name], value, rtol=0, atol=1e-5 * scale, err_msg=name)
+
+
+def test_tracking_with_forces_in_a_rotor_is_tracking_in_its_stored_rotation(rng):
+    """track with all the terms: a rotor's still relative field gives the trajectories of the stored rotation."""
+    x, y, _ = centres()
+    stored = np.stack([-OMEGA * (y - ORIGIN[1]), OMEGA * (x - ORIGIN[0]), 0 * x], axis=-1)
+    kw = dict(region=REGION, pressure_gradient=True, added_mass=0.5, lift=flowseq.SaffmanMei(), torque=True)
+    a = flowseq.FluidForces(field(np.zeros(GRID.shape + (3,))), LAW, mrf=flowseq.MRF(ROTOR, OMEGA, "relative"), **kw)
+    b = flowseq.FluidForces(field(stored), LAW, **kw)
+    pos = _in_rotor(rng, 40) * [0.5, 0.5, 1.0] + ORIGIN * [0.5, 0.5, 0.0]
+    run = dict(t_end=0.2, dt=0.01, gravity=(0.0, 0.0, 0.0))
+    ta = flowseq.track(a, pos, np.zeros((40, 3)), np.full(40, 1e-3), 1200.0, **run)
+    tb = flowseq.track(b, pos, np.zeros((40, 3)), np.full(40, 1e-3), 1200.0, **run)
+    for name in ("x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz"):
+        np.testing.assert_allclose(ta[name].values, tb[name].values, rtol=1e-9, atol=1e-12, err_msg=name)
+    moved = np.abs(ta["vx"].values[:, -1]).max()
+    assert moved > 1e-3  # the particles were set moving by the rotating fluid
+
+
 # -- simple shear: Saffman-Mei ---------------------------------------------------------------------
 
 
@@ -343,8 +492,10 @@ def test_errors():
     with pytest.raises(FlowseqError, match="added_mass"):
         flowseq.FluidForces(ds, LAW, region=REGION, added_mass=-0.5)
     mrf = flowseq.MRF(flowseq.Cylinder("z", 0, 0, 0.5, 0, 0.5), 1.0)
-    with pytest.raises(FlowseqError, match="MRF region computes the drag only"):
-        flowseq.FluidForces(ds, LAW, region=REGION, mrf=mrf, lift=flowseq.SaffmanMei())
+    with pytest.raises(FlowseqError, match="an MRF region rotates with time: pass time="):
+        flowseq.FluidForces(ds, LAW, region=REGION, mrf=mrf, lift=flowseq.SaffmanMei()).compute(
+            [[0, 0, 0.2]], [[0, 0, 0]], [1e-3]
+        )
     ff = flowseq.FluidForces(ds, LAW, region=REGION, torque=True)
     with pytest.raises(ParticleInputError, match="angular_velocities of particle 0 is not finite"):
         ff.compute([[0, 0, 0.2]], [[0, 0, 0]], [1e-3], angular_velocities=[[np.nan, 0, 0]])

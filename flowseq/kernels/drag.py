@@ -45,7 +45,7 @@ from .args import unpack
 from .gather import bin3, blend1, tri3
 from .laws import drag_factor
 from .locate import locate
-from .mrf import mrf_frame, mrf_params, rotate
+from .mrf import IDENTITY_FRAME, frozen_position, lab_velocity, mrf_frame, region_of
 from .regions import inside
 
 __all__ = ["gather_block", "particle_code", "drag", "fluid"]
@@ -63,31 +63,21 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
     """
     (u0, u1, u2, u3), (r0, r1, r2, r3) = frames
     w0, w1, w2, w3 = tw
-    # MRF frame of the current particle (identity until a region holds it)
-    org = (0.0, 0.0, 0.0)
-    rpos = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-    rvel = rpos
-    omega = org
-    relative = 0.0
-    loaded = -1  # the MRF row whose frame is in the variables above
+    frame = IDENTITY_FRAME  # the MRF frame of the current particle (identity until a region holds it)
+    loaded = -1  # the MRF row whose frame that is
     for i in range(start, stop):
         x = np.float64(pos[i, 0])
         y = np.float64(pos[i, 1])
         z = np.float64(pos[i, 2])
         m = -1
         if mrf is not None:  # None (no MRF) is a type: that compilation has none of the MRF code
-            for j in range(mrf.shape[0]):
-                code, rp = mrf_params(mrf, j)
-                if inside(code, rp, x, y, z):
-                    m = j
-                    break
+            m = region_of(mrf, x, y, z)
         sx, sy, sz = x, y, z
         if mrf is not None and m >= 0:
             if m != loaded:
-                org, rpos, rvel, omega, relative = mrf_frame(mrf, m)
+                frame = mrf_frame(mrf, m)
                 loaded = m
-            qx, qy, qz = rotate(rpos, x - org[0], y - org[1], z - org[2])
-            sx, sy, sz = qx + org[0], qy + org[1], qz + org[2]
+            sx, sy, sz = frozen_position(frame, x, y, z)
         ok, b, ox, oy, oz, fx, fy, fz = locate(sx, sy, sz, geom, interp)
         if not ok:
             status[i] = OUTSIDE_WINDOW
@@ -122,11 +112,7 @@ def gather_block(start, stop, pos, frames, tw, nframes, geom, interp, use_rho, m
                         vx, vy, vz = bin3(u3, b)
                     ux, uy, uz = ux + w3 * vx, uy + w3 * vy, uz + w3 * vz
         if mrf is not None and m >= 0:
-            ux, uy, uz = rotate(rvel, ux, uy, uz)
-            rx, ry, rz = x - org[0], y - org[1], z - org[2]
-            ux += relative * (omega[1] * rz - omega[2] * ry)
-            uy += relative * (omega[2] * rx - omega[0] * rz)
-            uz += relative * (omega[0] * ry - omega[1] * rx)
+            ux, uy, uz = lab_velocity(frame, x, y, z, ux, uy, uz)
         out_u[i, 0] = ux
         out_u[i, 1] = uy
         out_u[i, 2] = uz

@@ -5,7 +5,9 @@ Per particle, in one pass: region test -> gradient cell
 gradient and ``du/dt`` of the K <= 4 frames (:func:`~flowseq.kernels.gradient.kinematics`)
 -> vorticity ``w = curl u``, material acceleration ``Du/Dt = du/dt + (grad u) u``
 -> the drag law and the models of :mod:`.terms` -> forces, torque and a
-status code (:mod:`flowseq.status`).  No MRF here (``FluidForces`` refuses it).
+status code (:mod:`flowseq.status`).  In an MRF region the field is read
+where the frozen rotor is, and its kinematics turned into the lab's
+(:func:`~.mrf.lab_kinematics`).
 
 Arguments, grouped as in :mod:`.drag`:
 
@@ -48,6 +50,7 @@ from .gather import blend1, tri1_grad
 from .gradient import COR_SIZE, KIN_DT, KIN_G, KIN_SIZE, KIN_U, gather_corners, kinematics
 from .laws import drag_factor
 from .locate import locate
+from .mrf import frozen_position, lab_kinematics, lab_velocity, mrf_frame, region_of, rotate
 from .regions import inside
 from .terms import LIFT_SAFFMAN_MEI, magnus, saffman_mei, torque_coefficient
 
@@ -82,11 +85,14 @@ _AUX = 7
 
 
 @njit(**JIT)
-def _gather(start, stop, pos, frames, params, terms, kin, aux, status):
+def _gather(start, stop, pos, frames, params, terms, mrf, kin, aux, status):
     """Phase 1: kinematics (:mod:`.gradient`), drag velocity, density and pressure gradient of a block.
 
     First a lean loop of reads (the cell corners, blended in time, and the
-    density and pressure), then the arithmetic on the gathered block.
+    density and pressure), then the arithmetic on the gathered block.  In an
+    MRF region (``mrf`` rows, or None) the frozen-rotor field is read at the
+    rotated position and its velocity, gradient, ``du/dt`` and pressure
+    gradient are turned into the lab's (:func:`~.mrf.lab_kinematics`).
     """
     (u0, u1, u2, u3), (r0, r1, r2, r3), (p0, p1, p2, p3) = frames
     geom, tw, nframes, _, _, phys, flags = unpack(params)
@@ -98,11 +104,17 @@ def _gather(start, stop, pos, frames, params, terms, kin, aux, status):
     rates = terms[10] != 0.0
     w0, w1, w2, w3 = tw
     cor = np.empty((stop - start, COR_SIZE))
+    rows = np.full(stop - start if mrf is not None else 1, -1, dtype=np.int64)  # each particle's MRF row (-1: none)
     for i in range(start, stop):
         j = i - start
         x = np.float64(pos[i, 0])
         y = np.float64(pos[i, 1])
         z = np.float64(pos[i, 2])
+        if mrf is not None:  # None (no MRF) is a type: that compilation has none of the MRF code
+            m = region_of(mrf, x, y, z)
+            rows[j] = m
+            if m >= 0:
+                x, y, z = frozen_position(mrf_frame(mrf, m), x, y, z)
         ok, b, ox, oy, oz, cx, cy, cz = gather_corners(x, y, z, geom, u0, u1, u2, u3, tw, rw, nframes, rates, cor, j)
         for c in range(_AUX):
             aux[j, c] = 0.0
@@ -143,10 +155,43 @@ def _gather(start, stop, pos, frames, params, terms, kin, aux, status):
     for i in range(start, stop):
         j = i - start
         kinematics(cor, j, inv_h, rates, kin)
+        if mrf is not None and rows[j] >= 0 and status[i] == OK:
+            _to_lab(mrf_frame(mrf, rows[j]), pos[i, 0], pos[i, 1], pos[i, 2], kin, aux, j, interp)
         if interp:
             aux[j, 0] = kin[j, KIN_U]
             aux[j, 1] = kin[j, KIN_U + 1]
             aux[j, 2] = kin[j, KIN_U + 2]
+
+
+@njit(**JIT)
+def _to_lab(frame, x, y, z, kin, aux, j, interp):
+    """Row ``j`` of the block's kinematics and auxiliary columns, read in the frozen-rotor field, as the lab sees them."""
+    x, y, z = np.float64(x), np.float64(y), np.float64(z)
+    u = (kin[j, KIN_U], kin[j, KIN_U + 1], kin[j, KIN_U + 2])
+    g = KIN_G
+    grad = (
+        kin[j, g],
+        kin[j, g + 1],
+        kin[j, g + 2],
+        kin[j, g + 3],
+        kin[j, g + 4],
+        kin[j, g + 5],
+        kin[j, g + 6],
+        kin[j, g + 7],
+        kin[j, g + 8],
+    )
+    dt = (kin[j, KIN_DT], kin[j, KIN_DT + 1], kin[j, KIN_DT + 2])
+    u, grad, dt = lab_kinematics(frame, x, y, z, u, grad, dt)
+    for c in range(3):
+        kin[j, KIN_U + c] = u[c]
+        kin[j, KIN_DT + c] = dt[c]
+    for c in range(9):
+        kin[j, g + c] = grad[c]
+    if not interp:  # the drag's velocity is the bin's, not the interpolated one
+        ux, uy, uz = lab_velocity(frame, x, y, z, aux[j, 0], aux[j, 1], aux[j, 2])
+        aux[j, 0], aux[j, 1], aux[j, 2] = ux, uy, uz
+    px, py, pz = rotate(frame[2], aux[j, 4], aux[j, 5], aux[j, 6])  # the pressure gradient turns with the field
+    aux[j, 4], aux[j, 5], aux[j, 6] = px, py, pz
 
 
 @njit(**JIT)
@@ -157,7 +202,7 @@ def _put(out, k, i, fx, fy, fz):
 
 
 @njit(**JIT)
-def _forces_block(start, stop, particles, frames, params, terms, outs):
+def _forces_block(start, stop, particles, frames, params, terms, mrf, outs):
     """Forces on particles ``start..stop-1``; returns the counts ``(outside_window, nonfinite, negative, too_big)``."""
     pos, vel, rad, omp, acc = particles
     out, cpl, status = outs
@@ -175,7 +220,7 @@ def _forces_block(start, stop, particles, frames, params, terms, outs):
     has_acc = terms[13] != 0.0
     kin = np.empty((stop - start, KIN_SIZE))
     aux = np.empty((stop - start, _AUX))
-    _gather(start, stop, pos, frames, params, terms, kin, aux, status)
+    _gather(start, stop, pos, frames, params, terms, mrf, kin, aux, status)
     nwin = 0
     nbad = 0
     nneg = 0
@@ -280,8 +325,11 @@ def _forces_block(start, stop, particles, frames, params, terms, outs):
     return nwin, nbad, nneg, nmesh
 
 
-def _forces(particles, frames, params, terms, outs):
-    """The fused pass over all particles.  Returns ``(n_outside_window, n_nonfinite, n_negative_radius, n_too_big)``."""
+def _forces(particles, frames, params, terms, mrf, outs):
+    """The fused pass over all particles.  Returns ``(n_outside_window, n_nonfinite, n_negative_radius, n_too_big)``.
+
+    ``mrf``: the MRF rows (:mod:`.mrf`), or None without an MRF region.
+    """
     # a parallel loop takes arrays, not tuples of arrays: unpack here, pack again per block
     pos, vel, rad, omp, acc = particles
     (u0, u1, u2, u3), (r0, r1, r2, r3), (p0, p1, p2, p3) = frames
@@ -299,6 +347,7 @@ def _forces(particles, frames, params, terms, outs):
             ((u0, u1, u2, u3), (r0, r1, r2, r3), (p0, p1, p2, p3)),
             params,
             terms,
+            mrf,
             (out, cpl, status),
         )
         nwin += c0
