@@ -112,11 +112,14 @@ def reopening(what: str, files: str = "its files") -> Iterator[None]:
     try:
         yield
     except FlowseqError as exc:
-        if hasattr(exc, "add_note"):  # Python >= 3.11
-            exc.add_note(
-                f"flowseq: reopening a pickled {what} failed; where it is unpickled (a dask worker, an MPI "
-                f"rank, another process) {files} must be at the same absolute path"
-            )
+        note = (
+            f"flowseq: reopening a pickled {what} failed; where it is unpickled (a dask worker, an MPI "
+            f"rank, another process) {files} must be at the same absolute path"
+        )
+        if hasattr(exc, "add_note"):  # Python >= 3.11 (it prints the notes with the error)
+            exc.add_note(note)
+        else:  # 3.10: kept where 3.11 keeps them, for code that reads them
+            exc.__notes__ = [*getattr(exc, "__notes__", []), note]
         raise
 
 

@@ -29,7 +29,6 @@ import numpy as np
 import flowseq
 from flowseq.tracking import classic
 classic._fallocate = lambda: None  # (functools.cache'd: the C library's fallocate taken away too)
-assert "resource" not in sys.modules or sys.modules["resource"] is None
 grid = flowseq.Grid((0, 0, 0), (1, 1, 1), (6, 5, 4))
 field = flowseq.make_field(grid, {"U_fluid": np.broadcast_to([0.2, -0.1, 0.05], grid.shape + (3,)).copy()})
 drag = flowseq.DragForce(field, flowseq.SchillerNaumann(1e-6, 1000.0), region=flowseq.Block(0, 1, 0, 1, 0, 1))
@@ -92,3 +91,32 @@ def test_with_resource_the_limit_is_said(monkeypatch):
     assert reason == "file too large (the file-size limit, ulimit -f, is 123456 bytes)"
     monkeypatch.setattr(_atomic.resource, "getrlimit", lambda what: (resource.RLIM_INFINITY,) * 2)
     assert _atomic._size_limit() is None
+
+
+def test_the_record_file_is_opened_binary(tmp_path, monkeypatch):
+    """Where os.O_BINARY exists (Windows), the trajectory writer's file is opened with it: no newline translation."""
+    import numpy as np
+
+    from flowseq.tracking.outputs import TrajectoryWriter
+
+    marker = 1 << 29  # a flag Linux does not use, standing for Windows' O_BINARY
+    seen = []
+    real = os.open
+
+    def spy(path, flags, *args, **kwargs):
+        seen.append((str(path), flags))
+        return real(path, flags & ~marker, *args, **kwargs)
+
+    monkeypatch.setattr(os, "O_BINARY", marker, raising=False)
+    monkeypatch.setattr(os, "open", spy)
+    w = TrajectoryWriter(tmp_path / "t.nc", 3, flush_every=10)
+    block = w.new_block(1)
+    block.start(0)
+    block.put_time(0, "time", 0.0)
+    block.put(0, "x", np.ones((3, 3)))
+    block.put(0, "vx", np.zeros((3, 3)))
+    block.k = 1
+    w.append_records(block)
+    w.close()
+    opened = [flags for path, flags in seen if path.endswith(".nc") or ".nc." in path]
+    assert opened and all(flags & marker for flags in opened), seen

@@ -123,11 +123,15 @@ def test_csr_apply_gives_scipys_product_bit_for_bit(k, itype):
     out = np.full((rows, k), np.nan)
     csr_apply(m.indptr.astype(itype), m.indices.astype(itype), m.data, values, out)
     expected = m @ values
-    assert np.array_equal(out, expected)  # the same sums in the same order: not a bit apart
+    assert np.array_equal(out.view(np.uint64), expected.view(np.uint64))  # the same sums in the same order
     # a second way: each row summed by hand, in entry order
     r = 17
     terms = [m.data[j] * values[m.indices[j]] for j in range(m.indptr[r], m.indptr[r + 1])]
     np.testing.assert_array_equal(out[r], sum(terms, np.zeros(k)))
+    # a row of -0.0 terms sums to +0.0, as scipy's (a sum from 0.0): the sign bit too
+    zeros = np.full((cols, k), -0.0)
+    csr_apply(m.indptr.astype(itype), m.indices.astype(itype), m.data, zeros, out)
+    assert np.array_equal(out.view(np.uint64), (m @ zeros).view(np.uint64)) and not np.signbit(out).any()
 
 
 def test_csr_apply_index_type():
@@ -152,7 +156,7 @@ def test_apply_is_the_matrix_product(points, method):
             assert filled.any()
             np.testing.assert_array_equal(out.reshape(len(filled), -1)[filled], expected[filled])
         else:
-            np.testing.assert_array_equal(out.reshape(expected.shape), expected)
+            assert np.array_equal(out.reshape(expected.shape).view(np.uint64), expected.view(np.uint64))
         assert out.shape == g.shape + values.shape[1:]
 
 

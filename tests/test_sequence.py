@@ -990,10 +990,54 @@ def test_a_pickled_lazy_dataset_whose_file_changed_is_refused(tmp_path):
     flowseq.write_field(frame_ds(0.3, grid=Grid((0.0, 0.0, 0.0), (2.0, 1.5, 1.0), (4, 3, 4))), path, force=True)
     with pytest.raises(FlowseqError, match=r"all.nc: changed after it was opened and pickled: its grid .* is not "):
         pickle.loads(blob)
+    flowseq.write_field(frame_ds(0.3), path, force=True)
+    with pytest.raises(FlowseqError, match=r"all.nc: changed after it was opened and pickled: it is steady now"):
+        pickle.loads(blob)
+    flowseq.write_field(memory_sequence(TIMES).dataset.load().astype(np.float32), path, force=True)
+    with pytest.raises(FlowseqError, match=r"changed after .*: its variables .*float32.* are not .*float64"):
+        pickle.loads(blob)
     path.unlink()
     with pytest.raises(FlowseqError, match=r"all.nc: no such file") as info:
         pickle.loads(blob)
     assert "the file must be at the same absolute path" in " ".join(getattr(info.value, "__notes__", []))
+
+
+def test_a_pickled_window_whose_file_moved_its_grid_is_refused_as_changed(tmp_path):
+    path = tmp_path / "all.nc"
+    flowseq.write_field(memory_sequence(TIMES).dataset.load(), path)
+    window = np.array([[0.6, 0.2, 0.1], [1.6, 1.2, 0.9]])
+    with xr.open_dataset(path, engine="flowseq", window=window) as ds:
+        window[:] = 0.0  # the window as it was opened is what pickles, not the array changed after
+        blob = pickle.dumps(ds)
+        expected = ds["U_fluid"].isel(time=1).values
+    with pickle.loads(blob) as back:
+        np.testing.assert_array_equal(back["U_fluid"].isel(time=1).values, expected)
+    moved = Grid((5.0, 5.0, 5.0), (7.0, 6.5, 6.0), (4, 3, 2))  # the window lies outside it now
+    X, Y, Z = centres(moved)
+    data = {"U_fluid": np.stack([linear_u(t, X, Y, Z) for t in TIMES]), "rho_fluid": np.stack([1.0 + 0 * X] * 4)}
+    flowseq.write_field(make_field(moved, data, time=TIMES), path, force=True)
+    with pytest.raises(FlowseqError, match=r"all.nc: changed after it was opened and pickled: its grid"):
+        pickle.loads(blob)
+
+
+def test_a_lazy_dataset_opened_by_a_relative_path_pickles_from_another_folder(tmp_path, monkeypatch):
+    flowseq.write_field(frame_ds(0.3), tmp_path / "u.nc")
+    monkeypatch.chdir(tmp_path)
+    with xr.open_dataset("u.nc", engine="flowseq") as ds:
+        expected = ds["U_fluid"].values
+        (tmp_path / "sub").mkdir()
+        monkeypatch.chdir(tmp_path / "sub")  # the path is where the file was when opened
+        with pickle.loads(pickle.dumps(ds)) as back:
+            np.testing.assert_array_equal(back["U_fluid"].values, expected)
+
+
+def test_a_sequence_pickled_with_its_dataset_unpickles_as_one(tmp_path):
+    seq = open_sequence(write_sequence(tmp_path, TIMES), prefetch=False)
+    with seq:
+        back_seq, back_ds = pickle.loads(pickle.dumps((seq, seq.dataset)))
+    with back_seq:
+        back_ds["U_fluid"].isel(time=2).load()
+        assert back_seq.stats.loads == 1  # the dataset reads through the one sequence unpickled
 
 
 def test_the_dataset_of_a_sequence_built_from_a_store_does_not_pickle():

@@ -155,7 +155,10 @@ class FrameSource:
     ) -> None:
         self.path = Path(path)
         self.missing: MissingPolicy = check_option("missing", missing, MissingPolicy)
-        self._opened_with = dict(window=window, halo=halo, keep_open=keep_open, missing=missing)  # (for pickling)
+        # how to open it again (pickling): the absolute path now (the working folder may change), the window
+        # as parsed below (what was passed may change, or not pickle)
+        self._origin = Path(os.path.abspath(self.path))
+        self._opened_with = dict(window=None, halo=halo, keep_open=keep_open, missing=missing)
         self._keep_open = bool(keep_open)
         self._handle = None
         self._closed = False
@@ -183,6 +186,7 @@ class FrameSource:
                 from ..window import parse_window, window_slices
 
                 lo, hi = parse_window(window)
+                self._opened_with["window"] = (tuple(map(float, lo)), tuple(map(float, hi)))
                 sub, slices = window_slices(grid, lo, hi, halo)
         except BaseException:
             self.close()
@@ -469,8 +473,9 @@ class FrameSource:
         ones pickled: a :class:`~flowseq.errors.FieldFileError` if the file
         changed.  The file must be at the same absolute path there.
         """
-        expect = (self.file_grid, None if self.times is None else np.array(self.times), tuple(self.variables))
-        return (_reopen_source, (type(self), str(self.path.absolute()), self._opened_with, expect))
+        times = None if self.times is None else np.array(self.times)
+        expect = (self.file_grid, times, dict(self.variables), self.slices)
+        return (_reopen_source, (type(self), str(self._origin), self._opened_with, expect))
 
     def __enter__(self) -> FrameSource:
         return self
@@ -510,18 +515,36 @@ def _reopen_source(cls: type[FrameSource], path: str, opened_with: dict, expect:
     with reopening("field file", "the file"):
         if not Path(path).exists():
             raise FieldFileError("no such file", Path(path))
-        src = cls(path, **opened_with)
-    grid, times, names = expect
-    if not src.file_grid.isclose(grid):
-        problem = f"its grid {src.file_grid} is not {grid}"
-    elif (src.times is None) != (times is None) or (times is not None and not np.array_equal(src.times, times)):
-        problem = f"its {len(src)} frame times differ from the {1 if times is None else len(times)} pickled"
-    elif tuple(src.variables) != names:
-        problem = f"its variables {tuple(src.variables)} are not {names}"
-    else:
+        src = cls(path, **dict(opened_with, window=None))  # the whole file first: what changed, if anything
+    grid, times, variables, slices = expect
+    problem = _changed(src, grid, times, variables)
+    if problem is None and opened_with["window"] is not None:
+        src.close()
+        src = cls(path, **opened_with)  # (the same grid: the same cells for the window)
+    if problem is None and src.slices != slices:
+        problem = f"the window holds the cells {src.slices}, not {slices}"
+    if problem is None:
         return src
     src.close()
-    raise FieldFileError(f"changed after it was opened and pickled: {problem}; open it again", Path(path))
+    raise FieldFileError(
+        f"changed after it was opened and pickled: {problem}; open it again (for dask: in the client, and "
+        "compute again)",
+        Path(path),
+    )
+
+
+def _changed(src: FrameSource, grid: Grid, times: np.ndarray | None, variables: dict) -> str | None:
+    """How the reopened ``src`` differs from what was pickled (None: it does not)."""
+    if not src.file_grid.isclose(grid):
+        return f"its grid {src.file_grid} is not {grid}"
+    if (src.times is None) != (times is None):
+        return "it is steady now" if src.times is None else f"it holds {len(src)} frame(s) now, not a steady field"
+    if times is not None and not np.array_equal(src.times, times):
+        return f"its {len(src)} frame times differ from the {len(times)} pickled"
+    if dict(src.variables) != variables:
+        now = {k: tuple(v) for k, v in src.variables.items()}
+        return f"its variables {now} are not { ({k: tuple(v) for k, v in variables.items()}) }"
+    return None
 
 
 class _LazyFrameArray(BackendArray):

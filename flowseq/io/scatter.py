@@ -107,6 +107,13 @@ def _locate(tri, pts: np.ndarray, queries: np.ndarray, tree) -> tuple[np.ndarray
     return simplex, weights
 
 
+def _unsigned(a: np.ndarray, itype: type) -> np.ndarray:
+    """The non-negative integers ``a`` as ``itype``: a view where the size matches (int32 as uint32), else a copy."""
+    if a.dtype.itemsize == np.dtype(itype).itemsize and a.dtype.kind == "i" and a.flags.c_contiguous:
+        return a.view(itype)
+    return a.astype(itype)
+
+
 class PointMap:
     """The linear map from values at scattered points to values at the grid's cell centres.
 
@@ -165,7 +172,7 @@ class PointMap:
         # the matrix as csr_apply takes it: unsigned indices, float64 weights (built once, used every frame)
         m = self._matrix
         itype = index_dtype(m.nnz, m.shape[1])
-        self._csr = (m.indptr.astype(itype), m.indices.astype(itype), np.ascontiguousarray(m.data, dtype=np.float64))
+        self._csr = (_unsigned(m.indptr, itype), _unsigned(m.indices, itype), np.ascontiguousarray(m.data, np.float64))
 
     # -- construction ------------------------------------------------------------
     @staticmethod

@@ -4,8 +4,9 @@ Mapping a CFD frame onto the grid is one product of the map's CSR matrix
 (grid cells × points) with the frame's values.  :func:`csr_apply` does it
 with scipy's arithmetic (each row summed in the order of its entries, so
 the same float64 results) in about half scipy's time on the development VM:
-its indices are unsigned (numba checks a signed index for wrap-around at
-every access), and a row of three or four entries (a triangle's or a
+the point indices are unsigned (numba checks a signed index for
+wrap-around at every access: the gathers from the values skip it), and a
+row of three or four entries (a triangle's or a
 tetrahedron's corners: every row of the linear map inside the hull) is one
 expression.  Serial and without the GIL: it runs in a sequence's prefetch
 thread beside the stepping.
@@ -30,11 +31,12 @@ def csr_apply(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, values:
     """``out[r, c] = sum over j in row r of data[j] * values[indices[j], c]``, in entry order.
 
     ``indptr, indices``: unsigned (:func:`index_dtype`); ``values`` ``(N, k)``
-    and ``out`` ``(rows, k)``: float64.  The sum of a row of three or four
-    entries starts from its first term, not from 0.0: if its terms are all
-    -0.0 it is -0.0 (scipy's: 0.0).  One and three components (scalar and
-    vector fields) have kernels of their own, alike but for the components:
-    a loop over the components costs as much again.
+    and ``out`` ``(rows, k)``: float64.  Every sum starts from 0.0, as
+    scipy's (so an all -0.0 row gives 0.0).  One and three components
+    (scalar and vector fields) have kernels of their own, alike but for the
+    components: a loop over the components costs as much again.  No checks
+    (a kernel's): the caller gives indices within ``values``
+    (:class:`~flowseq.io.scatter.PointMap` builds them).
     """
     k = values.shape[1]
     if k == 1:
@@ -52,12 +54,11 @@ def _apply1(indptr, indices, data, values, out):
         b = indptr[r + 1]
         if b - a == 4:
             i0, i1, i2, i3 = indices[a], indices[a + 1], indices[a + 2], indices[a + 3]
-            out[r] = (
-                data[a] * values[i0] + data[a + 1] * values[i1] + data[a + 2] * values[i2] + data[a + 3] * values[i3]
-            )
+            w0, w1, w2, w3 = data[a], data[a + 1], data[a + 2], data[a + 3]
+            out[r] = 0.0 + w0 * values[i0] + w1 * values[i1] + w2 * values[i2] + w3 * values[i3]
         elif b - a == 3:
             i0, i1, i2 = indices[a], indices[a + 1], indices[a + 2]
-            out[r] = data[a] * values[i0] + data[a + 1] * values[i1] + data[a + 2] * values[i2]
+            out[r] = 0.0 + data[a] * values[i0] + data[a + 1] * values[i1] + data[a + 2] * values[i2]
         else:
             s = 0.0
             for j in range(a, b):
@@ -73,15 +74,15 @@ def _apply3(indptr, indices, data, values, out):
         if b - a == 4:
             i0, i1, i2, i3 = indices[a], indices[a + 1], indices[a + 2], indices[a + 3]
             w0, w1, w2, w3 = data[a], data[a + 1], data[a + 2], data[a + 3]
-            out[r, 0] = w0 * values[i0, 0] + w1 * values[i1, 0] + w2 * values[i2, 0] + w3 * values[i3, 0]
-            out[r, 1] = w0 * values[i0, 1] + w1 * values[i1, 1] + w2 * values[i2, 1] + w3 * values[i3, 1]
-            out[r, 2] = w0 * values[i0, 2] + w1 * values[i1, 2] + w2 * values[i2, 2] + w3 * values[i3, 2]
+            out[r, 0] = 0.0 + w0 * values[i0, 0] + w1 * values[i1, 0] + w2 * values[i2, 0] + w3 * values[i3, 0]
+            out[r, 1] = 0.0 + w0 * values[i0, 1] + w1 * values[i1, 1] + w2 * values[i2, 1] + w3 * values[i3, 1]
+            out[r, 2] = 0.0 + w0 * values[i0, 2] + w1 * values[i1, 2] + w2 * values[i2, 2] + w3 * values[i3, 2]
         elif b - a == 3:
             i0, i1, i2 = indices[a], indices[a + 1], indices[a + 2]
             w0, w1, w2 = data[a], data[a + 1], data[a + 2]
-            out[r, 0] = w0 * values[i0, 0] + w1 * values[i1, 0] + w2 * values[i2, 0]
-            out[r, 1] = w0 * values[i0, 1] + w1 * values[i1, 1] + w2 * values[i2, 1]
-            out[r, 2] = w0 * values[i0, 2] + w1 * values[i1, 2] + w2 * values[i2, 2]
+            out[r, 0] = 0.0 + w0 * values[i0, 0] + w1 * values[i1, 0] + w2 * values[i2, 0]
+            out[r, 1] = 0.0 + w0 * values[i0, 1] + w1 * values[i1, 1] + w2 * values[i2, 1]
+            out[r, 2] = 0.0 + w0 * values[i0, 2] + w1 * values[i1, 2] + w2 * values[i2, 2]
         else:
             s0 = s1 = s2 = 0.0
             for j in range(a, b):

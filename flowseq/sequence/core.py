@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import threading
 import warnings
+import weakref
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Literal
 
@@ -88,15 +89,18 @@ def _close_parts(cache: FrameCache, store: Store) -> None:
 class _Frames:
     """The frames behind a sequence's lazy dataset: its cache's frames, and what ``ds.close()`` closes.
 
-    Not the sequence itself (the dataset outlives a sequence dropped after
-    ``.dataset``), but pickled as it (``reduced``, its :meth:`FlowSequence.__reduce__`):
-    the dataset of a sequence pickles, for dask workers, and unpickles onto the
-    frames of a sequence opened afresh.
+    Not the sequence itself, which it would keep in a cycle (the sequence
+    holds its dataset): its cache and store, and a weak reference to it.
+    Pickled as the sequence (for dask workers): as the live sequence when
+    there is one (checked as it is then, and the same unpickled sequence when
+    pickled with it), else as it was when the dataset was made (the xarray
+    engine keeps the dataset and drops the sequence).
     """
 
-    def __init__(self, cache: FrameCache, store: Store, reduced: tuple | None, keep: object = None) -> None:
-        self._cache, self._store, self._reduced = cache, store, reduced
-        self._keep = keep  # the reopened sequence, whose frames these are
+    def __init__(self, seq: FlowSequence) -> None:
+        self._cache, self._store = seq._cache, seq._store
+        self._seq = weakref.ref(seq)
+        self._reduced = seq._reduced()
 
     def get(self, i: int):
         return self._cache.get(i)
@@ -110,13 +114,13 @@ class _Frames:
                 "cannot pickle the dataset of a sequence built from a frame store directly: nothing records how "
                 "to open it again; open it with flowseq.open_sequence or flowseq.sequence.sequence_from_dataset"
             )
-        return (_frames_of, self._reduced)
+        seq = self._seq()
+        return (_Frames, (seq,)) if seq is not None else (_frames_of, self._reduced)
 
 
 def _frames_of(reopen: Callable[..., FlowSequence], args: tuple) -> _Frames:
-    """Unpickle :class:`_Frames`: the sequence reopened (:func:`_reopen`), and its frames."""
-    seq = reopen(*args)
-    return _Frames(seq._cache, seq._store, seq._reduced(), keep=seq)
+    """Unpickle the :class:`_Frames` of a sequence no longer there: the sequence reopened (:func:`_reopen`)."""
+    return _Frames(reopen(*args))
 
 
 class FlowSequence:
@@ -463,7 +467,7 @@ class FlowSequence:
         return self._dataset
 
     def _build_dataset(self) -> xr.Dataset:
-        frames = _Frames(self._cache, self._store, self._reduced())
+        frames = _Frames(self)
         ds = lazy_dataset(frames.get, self.grid, self.times, self._store.variables, self._store.attrs, frames.close)
         for key, val in self._period_attrs().items():
             ds.attrs[key] = val
@@ -540,7 +544,7 @@ class FlowSequence:
         return reduced
 
     def _reduced(self) -> tuple | None:
-        """:meth:`__reduce__`'s value; None for a sequence that cannot be pickled."""
+        """:meth:`__reduce__`'s value now; None for a sequence that cannot be pickled."""
         if self._opened_with is None:
             return None
         opener, args, keywords = self._opened_with

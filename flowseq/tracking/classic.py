@@ -481,11 +481,12 @@ class RecordFile:
         if any(b1 - b0 != s for b0, b1, s in zip(begins, begins[1:], sizes)) or layout.recsize != sum(sizes):
             raise ValueError(f"{path}: the records are not a float64 value and rows of {self.n} float64, side by side")
         # (O_BINARY: Windows would write a file opened without it as text)
-        self.fd = os.open(path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0))
+        flags = os.O_RDWR | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+        self.fd = os.open(path, flags)
         self.direct_fd = -1
         if direct and hasattr(os, "O_DIRECT"):
             try:
-                self.direct_fd = os.open(path, os.O_RDWR | os.O_DIRECT | getattr(os, "O_CLOEXEC", 0))
+                self.direct_fd = os.open(path, flags | os.O_DIRECT)
             except OSError:  # the file system does not take O_DIRECT (some do not): the page cache
                 pass
         self._scratch: RecordBlock | None = None  # for write_columns
