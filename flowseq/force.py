@@ -40,7 +40,7 @@ from .grid import Grid
 from .kernels import args as _args
 from .kernels import drag as _kd
 from .kernels._jit import run
-from .kernels.mrf import mrf_row
+from .kernels.mrf import frozen_position, mrf_frame, mrf_row
 from .particles import as_points, check_out, fmt_point, particle_arrays
 from .regions import Region
 from .source import FieldSource, Frames, as_source, pack_frames
@@ -404,8 +404,20 @@ class DragForce:
         if code == OUTSIDE_WINDOW:
             g = self.grid
             when = f" at t={time:g}" if time is not None else ""
+            where = f"{fmt_point(pos[i])}{when} is inside the drag region but outside"
+            point = np.asarray(pos[i], dtype=np.float64)
+            rotor = next((m for m in self.mrf if m.region.contains(point[None])[0]), None)
+            if (
+                rotor is not None and time is not None
+            ):  # its field is read where the frozen rotor is (the kernels' rule)
+                row = mrf_row(rotor.region, rotor.angular_velocity, rotor.velocity == "relative", time)
+                sample = frozen_position(mrf_frame(row[None, :], 0), *map(float, point))
+                where = (
+                    f"{fmt_point(pos[i])}{when} is in a rotating region, and the field is read at its rotated "
+                    f"position {fmt_point(sample)}, which is outside"
+                )
             raise OutsideWindowError(
-                f"particle {i} at {fmt_point(pos[i])}{when} is inside the drag region but outside the field's window "
+                f"particle {i} at {where} the field's window "
                 f"{fmt_point(g.lo)} .. {fmt_point(g.hi)} (cells {g.offset} + {g.shape} of the whole grid; "
                 f"{count} particle(s)); read a window (plus halo) that covers this rank's particles, or pass "
                 f"outside='zero' to give such particles zero force"

@@ -204,8 +204,10 @@ class FluidForces:
         ``attenuate``, ``interpolate_run``, ``check_mesh``,
         ``use_density_field``, ``mrf``, ``outside`` of
         :class:`~flowseq.DragForce`.  ``attenuate`` scales the drag only;
-        the density (constant or field) serves every term; ``mrf`` is only
-        available with the drag alone.
+        the density (constant or field) serves every term; with ``mrf``
+        every term sees the field as the lab does (the frozen rotor read at
+        the rotated position, its velocity, gradient, ``du/dt`` and pressure
+        gradient turned: :func:`flowseq.kernels.mrf.lab_kinematics`).
 
     Notes
     -----

@@ -340,6 +340,43 @@ def test_mrf_terms_match_the_rotating_field_sampled_in_time(rng, frame, transien
             np.testing.assert_allclose(got[name], value, rtol=0, atol=1e-5 * scale, err_msg=name)
 
 
+@pytest.mark.parametrize("interp", [True, False])
+def test_mrf_drag_and_fluid_velocity_are_dragforces_in_two_rotors(rng, interp):
+    """The forces pass reads each rotor's field as the drag pass does: bit for bit, trilinear and bin."""
+    u = rng.normal(size=GRID.shape + (3,))
+    rotors = [
+        flowseq.MRF(flowseq.Cylinder("z", -0.45, 0.0, 0.4, 0.0, 0.5), 1.3, "relative"),
+        flowseq.MRF(flowseq.Cylinder("z", 0.45, 0.0, 0.4, 0.0, 0.5), -2.1, "absolute"),
+    ]
+    opts = dict(region=REGION, mrf=rotors, interpolate_run=interp)
+    drag = flowseq.DragForce(field(u), LAW, **opts)
+    ff = flowseq.FluidForces(field(u), LAW, **opts, **ALL)
+    pos = inner_points(rng, 400)
+    vel = rng.normal(size=(400, 3))
+    rad = np.full(400, 5e-4)
+    t = 0.77
+    assert sum(r.region.contains(pos).sum() for r in rotors) > 100  # many in each rotor, some outside
+    np.testing.assert_array_equal(ff.compute(pos, vel, rad, time=t)["drag"], drag.compute(pos, vel, rad, time=t))
+    c = ff.coupling(pos, vel, rad, time=t)
+    np.testing.assert_array_equal(c["fluid_velocity"], drag.fluid_velocity(pos, time=t))
+
+
+def test_a_particle_in_a_rotor_whose_sample_is_outside_the_window_is_named(rng):
+    """In a rotor the field is read at the rotated position: the error says that one is outside the window."""
+    window = GRID.subgrid((0, 0, 0), (10, 16, 4))  # x < 0.25
+    x, y, _ = centres()
+    u = np.stack([0 * x, 0 * y, 0 * x], axis=-1)[:10]
+    rotor = flowseq.MRF(flowseq.Cylinder("z", 0.0, 0.0, 0.9, 0.0, 0.5), np.pi / 2, "relative")
+    ff = flowseq.FluidForces(flowseq.make_field(window, {"U_fluid": u}), LAW, region=REGION, mrf=rotor, **ALL)
+    p = np.array([[0.0, 0.5, 0.25]])  # in the window; a quarter turn back it is at (0.5, 0, .): outside
+    with pytest.raises(
+        flowseq.errors.OutsideWindowError,
+        match=r"particle 0 at \(0, 0.5, 0.25\) at t=1 is in a rotating region, and the field is read at its "
+        r"rotated position \(0.5, .*\), which is outside the field's window",
+    ):
+        ff.compute(p, np.zeros((1, 3)), [1e-3], time=1.0)
+
+
 def test_tracking_with_forces_in_a_rotor_is_tracking_in_its_stored_rotation(rng):
     """track with all the terms: a rotor's still relative field gives the trajectories of the stored rotation."""
     x, y, _ = centres()
