@@ -899,6 +899,18 @@ def test_pickled_sequence_whose_file_changed_is_refused(tmp_path):
     assert "its files must be at the same absolute path" in " ".join(getattr(info.value, "__notes__", []))
 
 
+def test_a_pickled_sequence_whose_file_changed_its_type_is_refused(tmp_path):
+    path = tmp_path / "all.nc"
+    flowseq.write_field(memory_sequence(TIMES).dataset.load(), path)
+    with open_sequence(path) as seq:
+        blob = pickle.dumps(seq)
+    flowseq.write_field(memory_sequence(TIMES).dataset.load().astype(np.float32), path, force=True)
+    with pytest.raises(
+        SequenceError, match=r"all.nc: the sequence reopened after pickling differs .*: its variables .*float32"
+    ):
+        pickle.loads(blob)
+
+
 def test_a_sequence_built_from_a_store_does_not_pickle():
     from flowseq.sequence.core import FlowSequence
     from flowseq.sequence.stores import MemoryStore

@@ -551,10 +551,14 @@ class FlowSequence:
         expect = {
             "times": np.array(self.times),
             "period": self.period,
-            "variables": self.variables,
+            "variables": self._variable_infos(),
             "grid": self._store.known_grid(),
         }
         return (_reopen, (opener, args, keywords, expect))
+
+    def _variable_infos(self) -> dict[str, tuple]:
+        """``name -> (ncomp, dtype, units)`` of the frames' variables, as the store says."""
+        return {name: tuple(info) for name, info in self._store.variables.items()}
 
     def _difference(self, expect: Mapping) -> str | None:
         """How this sequence differs from ``expect`` (see :meth:`__reduce__`), ``None`` if it does not."""
@@ -563,8 +567,12 @@ class FlowSequence:
             return f"its {self.times.size} frame times differ from the {times.size} pickled"
         if self.period != expect["period"]:
             return f"its period {self.period!r} is not {expect['period']!r}"
-        if self.variables != tuple(expect["variables"]):
-            return f"its variables {self.variables} are not {tuple(expect['variables'])}"
+        variables = expect["variables"]
+        if isinstance(variables, dict):  # (name -> ncomp, dtype, units)
+            if self._variable_infos() != variables:
+                return f"its variables {self._variable_infos()} are not {variables}"
+        elif self.variables != tuple(variables):  # (a pickle of before: the names alone)
+            return f"its variables {self.variables} are not {tuple(variables)}"
         grid, known = expect["grid"], self._store.known_grid()
         if grid is not None and known is not None and not known.isclose(grid):
             return f"its grid {known} is not {grid}"
