@@ -316,7 +316,7 @@ class PointMap:
             )
         columns = np.ascontiguousarray(v.reshape(self.npoints, -1))
         out = np.empty((self._matrix.shape[0], columns.shape[1]))
-        csr_apply(*self._csr, columns, out)  # the matrix product, as scipy's (same sums, in half its time)
+        csr_apply(*self._csr, columns, out)  # the matrix product, as scipy's (same sums; bench_cfd.py times it)
         if self.method == "bin" and not self._defined.all():
             fill_from_neighbours(out, self._defined, self.grid.shape)
         shape = self.grid.shape if v.ndim == 1 else self.grid.shape + v.shape[1:]

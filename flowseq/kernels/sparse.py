@@ -3,7 +3,8 @@
 Mapping a CFD frame onto the grid is one product of the map's CSR matrix
 (grid cells × points) with the frame's values.  :func:`csr_apply` does it
 with scipy's arithmetic (each row summed in the order of its entries, so
-the same float64 results) in about half scipy's time on the development VM:
+the same float64 results) in 0.55-0.68 of scipy's time for a frame's ``U``
+and ``p`` on the development VM (``benchmarks/bench_cfd.py``):
 the point indices are unsigned (numba checks a signed index for
 wrap-around at every access: the gathers from the values skip it), and a
 row of three or four entries (a triangle's or a
