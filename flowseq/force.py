@@ -40,7 +40,7 @@ from .grid import Grid
 from .kernels import args as _args
 from .kernels import drag as _kd
 from .kernels._jit import run
-from .kernels.mrf import frozen_position, mrf_frame, mrf_row
+from .kernels.mrf import frozen_position, mrf_frame, mrf_row, region_of
 from .particles import as_points, check_out, fmt_point, particle_arrays
 from .regions import Region
 from .source import FieldSource, Frames, as_source, pack_frames
@@ -405,13 +405,11 @@ class DragForce:
             g = self.grid
             when = f" at t={time:g}" if time is not None else ""
             where = f"{fmt_point(pos[i])}{when} is inside the drag region but outside"
-            point = np.asarray(pos[i], dtype=np.float64)
-            rotor = next((m for m in self.mrf if m.region.contains(point[None])[0]), None)
-            if (
-                rotor is not None and time is not None
-            ):  # its field is read where the frozen rotor is (the kernels' rule)
-                row = mrf_row(rotor.region, rotor.angular_velocity, rotor.velocity == "relative", time)
-                sample = frozen_position(mrf_frame(row[None, :], 0), *map(float, point))
+            rows = self._mrf_rows(time) if self.mrf and time is not None else None
+            point = [float(v) for v in pos[i]]
+            m = region_of(rows, *point) if rows is not None else -1  # the kernels' rule: their rotor, if any
+            if m >= 0:  # its field is read where the frozen rotor is
+                sample = frozen_position(mrf_frame(rows, m), *point)
                 where = (
                     f"{fmt_point(pos[i])}{when} is in a rotating region, and the field is read at its rotated "
                     f"position {fmt_point(sample)}, which is outside"
